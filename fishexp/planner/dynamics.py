@@ -1,0 +1,95 @@
+"""Discrete dynamics ``z_{i+1} = F(z_i, w_i)`` as cached CasADi functions.
+
+``F`` is RK4 (``substeps`` per ``dt``) of the augmented model with ``w`` held. Everything the
+planners evaluate along a horizon is one CasADi call over all time steps: Jacobians through
+``Function.map``, roll-outs and the projection operator through ``Function.mapaccum``. The
+functions are built once per ``(model, inputs, dt, substeps[, N])`` and kept at module level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fishexp.model import FishModel, Inputs, rk4_step
+
+_STEP_CACHE: dict[tuple[Any, ...], _Step] = {}
+_HORIZON_CACHE: dict[tuple[Any, ...], Horizon] = {}
+
+
+@dataclass(frozen=True)
+class _Step:
+    F: Any  # (z, w) -> z_next
+    FJ: Any  # (z, w) -> (z_next, A, B)
+    P: Any  # (z, alpha, mu, K) -> (z_next, w): one step of the projection operator
+
+
+def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
+    key = (model, inputs, float(dt), int(substeps))
+    if key not in _STEP_CACHE:
+        import casadi as ca
+
+        f = model.casadi_rhs(inputs, augmented=True)
+        z, w = ca.SX.sym("z", 8), ca.SX.sym("w", 2)
+        zn = rk4_step(lambda x, u: f(x, u), z, w, dt, substeps)
+        F = ca.Function("F", [z, w], [zn], ["z", "w"], ["zn"])
+        FJ = ca.Function(
+            "FJ", [z, w], [zn, ca.jacobian(zn, z), ca.jacobian(zn, w)], ["z", "w"], ["zn", "A", "B"]
+        )
+        alpha, mu, K = ca.SX.sym("alpha", 8), ca.SX.sym("mu", 2), ca.SX.sym("K", 2, 8)
+        # Projection: the LQR feedback pulls the trajectory toward the trial curve alpha.
+        wp = mu + K @ (alpha - z)
+        P = ca.Function(
+            "P", [z, alpha, mu, K], [F(z, wp), wp], ["z", "alpha", "mu", "K"], ["zn", "w"]
+        )
+        _STEP_CACHE[key] = _Step(F, FJ, P)
+    return _STEP_CACHE[key]
+
+
+class Horizon:
+    """The discrete dynamics over ``N`` intervals, all evaluated with one CasADi call each."""
+
+    def __init__(self, model: FishModel, inputs: Inputs, dt: float, substeps: int, n: int):
+        s = _step(model, inputs, dt, substeps)
+        self.n = n
+        self.F = s.F
+        self._jac = s.FJ.map(n)
+        self._roll = s.F.mapaccum("roll", n)
+        self._proj = s.P.mapaccum("proj", n)
+
+    def linearize(self, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``A_i = dF/dz``, ``B_i = dF/dw`` at ``(z_i, w_i)``, shapes ``(N, 8, 8)``, ``(N, 8, 2)``."""
+        n = self.n
+        _, A, B = self._jac(z[:-1].T, w.T)
+        A = np.asarray(A).reshape(8, n, 8).transpose(1, 0, 2)
+        B = np.asarray(B).reshape(8, n, 2).transpose(1, 0, 2)
+        return A, B
+
+    def rollout(self, z0: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Open-loop simulation from ``z0`` with rates ``w`` (``(N, 2)``): ``(N+1, 8)``."""
+        zs = np.asarray(self._roll(z0, w.T)).T
+        return np.vstack([z0[None, :], zs])
+
+    def project(
+        self, z0: np.ndarray, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The projection operator: ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``.
+
+        ``alpha`` is the trial state curve (``(N+1, 8)``, the last sample unused), ``mu`` the
+        trial rates (``(N, 2)``), ``K`` the gains (``(N, 2, 8)``). Returns a dynamically feasible
+        ``(z, w)``.
+        """
+        n = self.n
+        Kall = K.transpose(1, 0, 2).reshape(2, 8 * n)
+        zs, ws = self._proj(z0, alpha[:-1].T, mu.T, Kall)
+        return np.vstack([z0[None, :], np.asarray(zs).T]), np.asarray(ws).T
+
+
+def horizon(model: FishModel, inputs: Inputs, dt: float, substeps: int, n: int) -> Horizon:
+    """Cached :class:`Horizon` for one problem shape."""
+    key = (model, inputs, float(dt), int(substeps), int(n))
+    if key not in _HORIZON_CACHE:
+        _HORIZON_CACHE[key] = Horizon(model, inputs, dt, substeps, n)
+    return _HORIZON_CACHE[key]

@@ -1,0 +1,393 @@
+"""Projection-based trajectory optimisation (Miller & Murphey), discrete time (SPEC §4 ``pto``).
+
+Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. One iteration:
+
+1. linearise ``A_i = dF/dz``, ``B_i = dF/dw`` (exact CasADi Jacobians, one mapped call);
+2. LQR gains ``K_i`` along the iterate define the projection operator
+   ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``;
+3. descent direction ``zeta = (dz, dw)`` minimising ``DJ . zeta + 1/2 <zeta, zeta>`` subject to
+   ``dz_{i+1} = A_i dz_i + B_i dw_i``, ``dz_0 = 0``, with the metric either
+   ``riccati`` (the paper's ``Q = I``, ``R``; backward Riccati recursion) or ``newton``
+   (the exact ergodic Hessian plus barrier Hessians, condensed over the horizon);
+4. Armijo backtracking on ``gamma``, each trial curve ``(z, w) + gamma zeta`` mapped back onto
+   the dynamics by the projection.
+
+The Newton system is condensed in the *closed-loop* coordinates ``dw = -K dz + dv``: the same
+step (a change of variables), but the products of ``A_i - B_i K_i`` stay bounded over long
+horizons of the open-loop unstable ``corrected`` fish, where products of ``A_i`` overflow.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from fishexp.planner.dynamics import Horizon, horizon
+from fishexp.planner.problem import (
+    THRUST_INDEX,
+    TURN_INDEX,
+    Derivatives,
+    PlanningError,
+    PlanProblem,
+    PlanResult,
+    check_finite,
+    derivatives,
+    objective_parts,
+)
+
+Callback = Callable[[dict[str, float]], None]
+
+ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
+ARMIJO_SHRINK = 0.5
+MAX_BACKTRACKS = 40
+REL_CHANGE_TOL = 1e-10
+LM_INITIAL, LM_MIN, LM_MAX = 1e-3, 1e-12, 1e12  # stop when |J_k - J_{k+1}| <= REL_CHANGE_TOL * |J_k|
+
+
+# --------------------------------------------------------------------------- LQ machinery
+def projection_weights(problem: PlanProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal ``Q_proj`` (8) and ``R_proj`` (2) of the projection's LQR, per unit time.
+
+    Default: positions to ~5 % of the short side of the domain, heading to 0.1 rad, inputs to
+    10 % of their box, rates to their box width; velocities unweighted (they are observable
+    through the positions, and their scale differs 15x between presets).
+    """
+    if problem.projection_q is not None and problem.projection_r is not None:
+        return np.asarray(problem.projection_q, float), np.asarray(problem.projection_r, float)
+    ls = 0.05 * min(problem.domain)
+    pw = 0.1 * (problem.box.hi - problem.box.lo)
+    rw = problem.box.rate_hi - problem.box.rate_lo
+    q = np.array([0.0, 0.0, 0.0, ls**-2, ls**-2, 0.1**-2, pw[0] ** -2, pw[1] ** -2])
+    r = rw**-2.0
+    if problem.projection_q is not None:
+        q = np.asarray(problem.projection_q, float)
+    if problem.projection_r is not None:
+        r = np.asarray(problem.projection_r, float)
+    return q, r
+
+
+def lqr_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Time-varying discrete LQR gains ``K_i`` (``w = -K_i x``) by the backward Riccati
+    recursion with stage weights ``Q`` (8x8) and ``R`` (2x2) and terminal weight ``Q``."""
+    n = A.shape[0]
+    K = np.empty((n, 2, 8))
+    P = Q.copy()
+    for i in range(n - 1, -1, -1):
+        Ai, Bi = A[i], B[i]
+        PB = P @ Bi
+        Ki = np.linalg.solve(R + Bi.T @ PB, PB.T @ Ai)
+        K[i] = Ki
+        Acl = Ai - Bi @ Ki
+        P = Q + Ai.T @ P @ Acl
+        P = 0.5 * (P + P.T)
+    return K
+
+
+def riccati_direction(
+    A: np.ndarray, B: np.ndarray, d: Derivatives, Qd: np.ndarray, Rd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Paper metric: minimise ``a.dz + b.dw + 1/2 sum(dz^T Qd dz + dw^T Rd dw)`` over the
+    linearised dynamics by a backward Riccati recursion with linear terms (discrete LQ)."""
+    n = A.shape[0]
+    a, b = d.gz, d.gw
+    P, p = Qd.copy(), a[n].copy()
+    kff = np.empty((n, 2))
+    kfb = np.empty((n, 2, 8))
+    for i in range(n - 1, -1, -1):
+        Ai, Bi = A[i], B[i]
+        PB = P @ Bi
+        Quu = Rd + Bi.T @ PB
+        Qux = PB.T @ Ai
+        qu = b[i] + Bi.T @ p
+        sol = np.linalg.solve(Quu, np.column_stack([qu, Qux]))
+        kff[i], kfb[i] = -sol[:, 0], -sol[:, 1:]
+        p = a[i] + Ai.T @ p + Qux.T @ kff[i]
+        P = Qd + Ai.T @ P @ Ai + Qux.T @ kfb[i]
+        P = 0.5 * (P + P.T)
+    dz = np.zeros((n + 1, 8))
+    dw = np.empty((n, 2))
+    for i in range(n):
+        dw[i] = kff[i] + kfb[i] @ dz[i]
+        dz[i + 1] = A[i] @ dz[i] + B[i] @ dw[i]
+    return dz, dw
+
+
+def _psd_clip(H: np.ndarray) -> np.ndarray:
+    """Nearest positive semi-definite matrices of a stack ``(..., k, k)`` (eigenvalues at 0)."""
+    H = 0.5 * (H + np.swapaxes(H, -1, -2))
+    lam, V = np.linalg.eigh(H)
+    return (V * np.maximum(lam, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def newton_direction(
+    A: np.ndarray,
+    B: np.ndarray,
+    K: np.ndarray,
+    d: Derivatives,
+    Rd: np.ndarray,
+    lm_z: np.ndarray | None = None,
+    lm_w: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Condensed Newton step in closed-loop coordinates ``dw_i = -K_i dz_i + dv_i``.
+
+    ``dz = S dv``, ``dw = T dv``; solve ``(S^T H S + T^T Hw T) dv = -(S^T a + T^T b)`` with
+    ``H`` = ergodic Hessian on (X, Y) with its per-sample 2x2 second-derivative blocks clipped
+    positive semi-definite (the Gauss-Newton part ``gn^T gn`` is kept exactly: clipping the
+    eigenvalues of the whole Hessian would remove curvature in the gradient's own directions
+    and overshoot) + diagonal barrier Hessian; ``Hw`` = ``dt R`` blocks + diagonal rate-barrier
+    Hessian. ``(gn S)^T (gn S)`` is only ``(K+1)^2`` rows deep, so no ``2(N+1)``-square
+    Hessian is ever formed.
+
+    ``lm_z`` (8) and ``lm_w`` (2) are optional Levenberg-Marquardt diagonal weights added to
+    the state and rate Hessians at every sample (a trust region: the barrier has no curvature
+    where it is inactive, so without it the step in e.g. ``u2`` is many box widths long).
+    """
+    n = A.shape[0]
+    m = 2 * n
+    Acl = A - B @ K
+    S = np.zeros((n + 1, 8, m))
+    for i in range(n):
+        # Only the first 2i columns of S[i] are non-zero (causality).
+        S[i + 1, :, : 2 * i] = Acl[i] @ S[i, :, : 2 * i]
+        S[i + 1, :, 2 * i : 2 * i + 2] = B[i]
+    T = -np.einsum("ijk,ikm->ijm", K, S[:-1])
+    T[np.arange(n), 0, 2 * np.arange(n)] += 1.0
+    T[np.arange(n), 1, 2 * np.arange(n) + 1] += 1.0
+    Sxy = S[:, 3:5, :].reshape(2 * (n + 1), m)  # rows X0, Y0, X1, Y1, ... as the Hessian
+    Tm = T.reshape(m, m)
+    Sm = S.reshape(8 * (n + 1), m)
+    GS = d.hess_gn @ Sxy
+    M = GS.T @ GS
+    Sb = S[:, 3:5, :]  # (N+1, 2, m)
+    M += np.einsum("iam,iab,ibn->mn", Sb, _psd_clip(d.hess_blocks), Sb, optimize=True)
+    hz = d.hz_diag.copy()
+    if lm_z is not None:
+        hz += lm_z
+    hz = hz.reshape(-1)
+    act = np.flatnonzero(hz)
+    if act.size:
+        Sa = Sm[act]
+        M += Sa.T @ (hz[act, None] * Sa)
+    Hw = np.zeros((n, 2, 2))
+    Hw[:] = Rd
+    Hw[:, 0, 0] += d.hw_diag[:, 0]
+    Hw[:, 1, 1] += d.hw_diag[:, 1]
+    if lm_w is not None:
+        Hw[:, 0, 0] += lm_w[0]
+        Hw[:, 1, 1] += lm_w[1]
+    HwT = np.einsum("ijk,ikm->ijm", Hw, T).reshape(m, m)
+    M += Tm.T @ HwT
+    g = Sm.T @ d.gz.reshape(-1) + Tm.T @ d.gw.reshape(-1)
+    M = 0.5 * (M + M.T)
+    dv = _pd_solve(M, -g)
+    dz = (Sm @ dv).reshape(n + 1, 8)
+    dw = (Tm @ dv).reshape(n, 2)
+    return dz, dw
+
+
+def _pd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve with a Cholesky factorisation, adding a growing diagonal shift if ``M`` is not
+    numerically positive definite (it is in exact arithmetic: ``T^T R T`` with ``T`` unit
+    lower triangular)."""
+    scale = max(float(np.max(np.abs(np.diag(M)))), 1e-300)
+    shift = 0.0
+    for _ in range(12):
+        try:
+            L = np.linalg.cholesky(M + shift * np.eye(M.shape[0]))
+        except np.linalg.LinAlgError:
+            shift = max(10.0 * shift, 1e-12 * scale)
+            continue
+        y = np.linalg.solve(L, rhs)
+        return np.linalg.solve(L.T, y)
+    raise PlanningError("pto: the condensed Newton matrix could not be made positive definite")
+
+
+def max_step(problem: PlanProblem, z: np.ndarray, w: np.ndarray, dz: np.ndarray,
+             dw: np.ndarray) -> float:
+    """Largest ``gamma <= 1`` keeping every bounded quantity that is inside its real bound
+    (inputs, rates, positions) inside it along the linear step.
+
+    The quadratic barrier has no curvature where it is inactive, so a Newton step would
+    happily cross a bound by many box widths (``u2``'s box is 1.2e-3 wide); capping the first
+    trial like an interior-point fraction-to-boundary rule keeps the step meaningful.
+    """
+    L1, L2 = problem.domain
+    box = problem.box
+    vals = [z[:, 6:8], w]
+    steps = [dz[:, 6:8], dw]
+    los, his = [box.lo, box.rate_lo], [box.hi, box.rate_hi]
+    if problem.domain_barrier:
+        vals.append(z[:, 3:5])
+        steps.append(dz[:, 3:5])
+        los.append(np.zeros(2))
+        his.append(np.array([L1, L2]))
+    gamma = 1.0
+    for v, s, lo, hi in zip(vals, steps, los, his, strict=True):
+        inside = (v >= lo) & (v <= hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.where(s > 0, (hi - v) / s, np.where(s < 0, (lo - v) / s, np.inf))
+        g = g[inside & np.isfinite(g)]
+        if g.size:
+            gamma = min(gamma, float(g.min()))
+    return max(gamma, 1e-12)
+
+
+# --------------------------------------------------------------------------- initial guess
+def _ramp_rates(problem: PlanProblem, target: np.ndarray) -> np.ndarray:
+    """Rates that drive the inputs from ``z0`` to ``target`` as fast as the rate box allows
+    (with the barrier margin), then hold them."""
+    n, dt = problem.n_intervals, problem.dt
+    m = problem.barrier_margin
+    rw = problem.box.rate_hi - problem.box.rate_lo
+    rlo = problem.box.rate_lo + 2 * m * rw
+    rhi = problem.box.rate_hi - 2 * m * rw
+    p = problem.z0[6:8].copy()
+    w = np.zeros((n, 2))
+    for i in range(n):
+        w[i] = np.clip((target - p) / dt, rlo, rhi)
+        p = p + dt * w[i]
+    return w
+
+
+def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
+    """Zero rates plus constant-turn candidates: inputs ramped to a grid of (thrust, turn)
+    targets inside the box. The landscape has many local minima (NOTES): a cheap multi-start
+    of the initial guess pays for itself."""
+    box, m = problem.box, problem.barrier_margin
+    lo, hi = box.lo + 2 * m * (box.hi - box.lo), box.hi - 2 * m * (box.hi - box.lo)
+    ti, fi = TURN_INDEX[problem.inputs], THRUST_INDEX[problem.inputs]
+    cands = [np.zeros((problem.n_intervals, 2))]
+    turns = [lo[ti] + f * (hi[ti] - lo[ti]) for f in (0.0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0)]
+    p0 = problem.z0[6:8]
+    thrusts = sorted({float(np.clip(p0[fi], lo[fi], hi[fi])), *(
+        lo[fi] + f * (hi[fi] - lo[fi]) for f in (0.0, 0.02, 0.1, 0.3))})
+    for th in thrusts:
+        for tu in turns:
+            target = np.empty(2)
+            target[ti], target[fi] = tu, th
+            cands.append(_ramp_rates(problem, target))
+    return cands
+
+
+def initial_guess(problem: PlanProblem, hz: Horizon) -> tuple[np.ndarray, np.ndarray]:
+    """The user's rates if given, else the lowest-J candidate of :func:`candidate_rates`."""
+    if problem.initial_rates is not None:
+        w = np.asarray(problem.initial_rates, float)
+        return hz.rollout(problem.z0, w), w
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for w in candidate_rates(problem):
+        z = hz.rollout(problem.z0, w)
+        if not np.all(np.isfinite(z)):
+            continue
+        J = objective_parts(problem, z, w).objective
+        if np.isfinite(J) and (best is None or J < best[0]):
+            best = (J, z, w)
+    if best is None:
+        raise PlanningError("pto: every initial guess gives a non-finite trajectory")
+    return best[1], best[2]
+
+
+# --------------------------------------------------------------------------- the iteration
+def _record(it: int, parts: Any, step: float, dder: float) -> dict[str, float]:
+    return {
+        "iteration": it,
+        "objective": parts.objective,
+        "ergodic_metric": parts.ergodic_metric,
+        "control_effort": parts.control_effort,
+        "step": step,
+        "dir_derivative": dder,
+    }
+
+
+def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
+    """Run PTO on ``problem`` with its ``descent`` metric; see the module docstring."""
+    t_build = time.perf_counter()
+    n = problem.n_intervals
+    hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, n)
+    build_time = time.perf_counter() - t_build
+
+    t0 = time.perf_counter()
+    dt = problem.dt
+    Rd = dt * problem.control_weight
+    qp, rp = projection_weights(problem)
+    Qp, Rp = dt * np.diag(qp), dt * np.diag(rp)
+    Qd = dt * np.eye(8)  # paper metric: Q = I on the state
+    # Levenberg-Marquardt shape (box-normalised inputs and rates) and adaptive size.
+    lm_shape_z = np.zeros(8)
+    lm_shape_z[6:8] = (problem.box.hi - problem.box.lo) ** -2.0
+    lm_shape_w = (problem.box.rate_hi - problem.box.rate_lo) ** -2.0
+    lm = LM_INITIAL
+
+    z, w = initial_guess(problem, hz)
+    check_finite("pto initial guess", z, w)
+    parts = objective_parts(problem, z, w)
+    history = [_record(0, parts, 0.0, float("nan"))]
+    if callback is not None:
+        callback(history[-1])
+
+    def result(converged: bool, message: str) -> PlanResult:
+        return PlanResult(
+            t=problem.t, z=z, w=w, history=history, converged=converged, message=message,
+            solve_time_s=time.perf_counter() - t0, build_time_s=build_time,
+            objective=parts.objective, ergodic_metric=parts.ergodic_metric,
+            control_effort=parts.control_effort, barrier=parts.barrier,
+            method=f"pto-{problem.descent}",
+        )
+
+    converged, message = False, f"maximum iterations ({problem.max_iterations}) reached"
+    for it in range(1, problem.max_iterations + 1):
+        A, B = hz.linearize(z, w)
+        d = derivatives(problem, z, w, hessian=problem.descent == "newton")
+        check_finite("pto linearisation", A, B, d.gz, d.gw)
+        K = lqr_gains(A, B, Qp, Rp)
+        if problem.descent == "newton":
+            check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
+            dz, dw = newton_direction(A, B, K, d, Rd, lm * lm_shape_z, lm * lm_shape_w)
+        else:
+            dz, dw = riccati_direction(A, B, d, Qd, Rd)
+        check_finite("pto descent direction", dz, dw)
+        dder = float(np.sum(d.gz * dz) + np.sum(d.gw * dw))
+        if abs(dder) < problem.tolerance:
+            converged, message = True, f"|DJ.zeta| = {abs(dder):.3g} < tolerance"
+            break
+        if dder > 0:
+            raise PlanningError(
+                f"pto: not a descent direction (DJ.zeta = {dder:.3g}) at iteration {it}",
+                result(False, "not a descent direction"),
+            )
+        gamma, accepted = max_step(problem, z, w, dz, dw), None
+        for _ in range(MAX_BACKTRACKS):
+            zt, wt = hz.project(problem.z0, z + gamma * dz, w + gamma * dw, K)
+            if np.all(np.isfinite(zt)) and np.all(np.isfinite(wt)):
+                pt = objective_parts(problem, zt, wt)
+                if np.isfinite(pt.objective) and (
+                    pt.objective <= parts.objective + ARMIJO_SLOPE * gamma * dder
+                ):
+                    accepted = (zt, wt, pt)
+                    break
+            gamma *= ARMIJO_SHRINK
+        if accepted is None:
+            # Near a stationary point rounding alone can defeat Armijo: that is convergence.
+            if abs(dder) <= 1e-8 * max(abs(parts.objective), 1e-300):
+                converged, message = True, "line search at rounding level"
+                break
+            raise PlanningError(
+                f"pto: the line search cannot decrease J at iteration {it} "
+                f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})",
+                result(False, "line search failed"),
+            )
+        if problem.descent == "newton":
+            # Trust-region bookkeeping: a full step means the model is trusted -> shrink.
+            lm = max(lm / 3.0, LM_MIN) if gamma >= 0.999 else min(lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
+        J_old = parts.objective
+        z, w, parts = accepted
+        history.append(_record(it, parts, gamma, dder))
+        if callback is not None:
+            callback(history[-1])
+        if abs(J_old - parts.objective) <= REL_CHANGE_TOL * abs(J_old):
+            converged, message = True, "relative objective change below 1e-10"
+            break
+    return result(converged, message)
