@@ -63,6 +63,7 @@ def compiled_library(
     Path(cache_dir).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=cache_dir))
+    tmp.chmod(0o755)  # mkdtemp makes it private; the cache may be shared by other users
     try:
         src = tmp / f"{name}.c"
         generate(src)

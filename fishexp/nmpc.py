@@ -383,9 +383,10 @@ class _NlpBackend(_Backend):
             }
         if problem.jit:
             key = hash_key(problem.solver_key(), _casadi_version())
-            proto = ca.nlpsol("proto", plugin, nlp, opts)
             lib, self.compile_time_s = compiled_library(
-                _cache_root(problem), key, "nmpc_nlp", lambda path: _gen_deps(proto, path)
+                _cache_root(problem), key, "nmpc_nlp",
+                # The MX NLP (not expanded): the shooting function appears once in the code.
+                lambda path: _gen_deps(ca.nlpsol("proto", plugin, nlp, opts), path),
             )
             self.solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
         else:
