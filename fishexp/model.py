@@ -164,7 +164,8 @@ class FishModel:
             # Eqs. 14-16 exactly as printed: L^2 in the denominator, no 1/J3 on the Munk term.
             G, b1, b2, b3 = 1.0, m / (12 * m1 * p.L**2), m / (4 * m2 * p.L**2), m * p.c / (4 * J3 * p.L**2)
         elif self.preset == "corrected":
-            G, b1, b2, b3 = 1.0 / J3, m * p.L**2 / (12 * m1), m * p.L**2 / (4 * m2), m * p.L**2 * p.c / (4 * J3)
+            mL2 = m * p.L**2
+            G, b1, b2, b3 = 1.0 / J3, mL2 / (12 * m1), mL2 / (4 * m2), mL2 * p.c / (4 * J3)
         else:
             raise ValueError(f"unknown preset {self.preset!r}")
         return Constants(

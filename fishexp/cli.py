@@ -1,0 +1,182 @@
+"""The ``fishexp`` command line (SPEC §6b). Thin: parse, call ``fishexp.commands``, map errors.
+
+Exit codes: 0 ok; 1 the computation failed (the run directory says why); 2 invalid input.
+Errors print one line per problem and no traceback unless ``--debug``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from fishexp.errors import FishexpError, InputError
+
+app = typer.Typer(
+    name="fishexp",
+    help="Ergodic exploration planning and NMPC tracking for tail-actuated robotic fish.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+SpecArg = Annotated[Path, typer.Argument(help="Experiment spec (YAML), e.g. experiments/paper.yaml.",
+                                          show_default=False)]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", metavar="KEY=VALUE", help="Override a spec key, e.g. --set plan.dt=0.05 (repeatable).")]
+OutOpt = Annotated[Path | None, typer.Option(
+    "--out", help="Run directory to create (default results/<stamp>-<name>); never overwritten.")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
+
+_state: dict[str, bool] = {"debug": False}
+T = TypeVar("T")
+
+
+@app.callback()
+def _main(
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
+) -> None:
+    _state["debug"] = debug
+
+
+def _err(line: str) -> None:
+    typer.echo(line, err=True)
+
+
+def _guard(fn: Callable[[], T]) -> T:
+    """Run ``fn``; turn fishexp errors into one-line messages and exit codes."""
+    try:
+        return fn()
+    except InputError as exc:
+        if _state["debug"]:
+            raise
+        for line in exc.problems:
+            _err(f"error: {line}")
+        raise typer.Exit(2) from None
+    except FishexpError as exc:
+        if _state["debug"]:
+            raise
+        _err(f"error: {exc}")
+        raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:
+        _err("interrupted")
+        raise typer.Exit(130) from None
+    except typer.Exit:
+        raise
+    except Exception as exc:  # the computation failed: the run directory records it
+        if _state["debug"]:
+            raise
+        _err(f"error: {type(exc).__name__}: {exc} (run with --debug for a traceback)")
+        raise typer.Exit(1) from None
+
+
+def _echo(quiet: bool) -> Callable[[str], None]:
+    return (lambda _: None) if quiet else (lambda line: typer.echo(line))
+
+
+@app.command()
+def validate(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None) -> None:
+    """Check a spec: exit 0, or one line per problem (FILE:LINE: key.path: message) and exit 2.
+
+    Writes nothing (``--out`` is accepted for symmetry with the other commands and ignored)."""
+    from fishexp.config import load_spec
+
+    s = _guard(lambda: load_spec(spec, set_ or []))
+    typer.echo(f"{spec}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
+               f"track {s.track.solver}/{s.track.inputs})")
+
+
+@app.command()
+def schema() -> None:
+    """Print the JSON schema of a spec (for editors)."""
+    from fishexp.config import ExperimentSpec
+
+    typer.echo(json.dumps(ExperimentSpec.model_json_schema(), indent=2))
+
+
+@app.command()
+def simulate(
+    spec: SpecArg,
+    alpha0_deg: Annotated[float | None, typer.Option("--alpha0-deg", help="Tail bias [deg].")] = None,
+    alpha_a_deg: Annotated[float | None, typer.Option("--alpha-a-deg", help="Tail amplitude [deg].")] = None,
+    duration: Annotated[float | None, typer.Option(help="Duration [s] (default track.duration).")] = None,
+    dt: Annotated[float | None, typer.Option(help="RK4 step [s] (default 0.05 / 0.001 s).")] = None,
+    set_: SetOpt = None,
+    out: OutOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Open-loop run of the plant (non-simplified model) from rest under constant inputs."""
+    from fishexp import commands
+
+    path, _ = _guard(lambda: commands.simulate(spec, set_ or [], out, sys.argv, alpha0_deg, alpha_a_deg,
+                                               duration, dt, echo=_echo(quiet)))
+    typer.echo(str(path))
+
+
+def _not_yet(command: str) -> None:
+    _err(f"error: `fishexp {command}` is not available yet in this version")
+    raise typer.Exit(2)
+
+
+def _spec_then_not_yet(spec: Path, set_: list[str] | None, command: str) -> None:
+    from fishexp.config import load_spec
+
+    _guard(lambda: load_spec(spec, set_ or []))
+    _not_yet(command)
+
+
+@app.command()
+def plan(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
+    """Ergodic trajectory plan (writes plan.csv, plan_iterations.csv, metrics.json, figures)."""
+    _spec_then_not_yet(spec, set_, "plan")
+
+
+@app.command()
+def track(
+    spec: SpecArg,
+    plan_dir: Annotated[Path | None, typer.Option("--plan", help="Run directory of a plan to track.")] = None,
+    set_: SetOpt = None,
+    out: OutOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """NMPC tracking of a plan (plans first when --plan is not given)."""
+    _spec_then_not_yet(spec, set_, "track")
+
+
+@app.command()
+def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
+    """Plan then track: the paper's whole pipeline, in one run directory."""
+    _spec_then_not_yet(spec, set_, "run")
+
+
+@app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep spec (YAML).", show_default=False)],
+    workers: Annotated[int | None, typer.Option(help="Local worker processes (default: cores).")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address tcp://HOST:PORT.")] = None,
+    out: OutOpt = None,
+    quiet: QuietOpt = False,
+) -> None:
+    """Many runs from one file, locally or on a Dask cluster; re-running resumes."""
+    _not_yet("sweep")
+
+
+@app.command()
+def show(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.")]) -> None:
+    """Summary of a run or a sweep."""
+    _not_yet("show")
+
+
+@app.command()
+def plot(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.")]) -> None:
+    """Re-draw the figures of a run or sweep from its CSV files."""
+    _not_yet("plot")
+
+
+def main(argv: list[str] | None = None) -> Any:  # pragma: no cover - console entry
+    return app(argv)

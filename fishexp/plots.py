@@ -1,0 +1,190 @@
+"""Figures drawn from the columns of the result files (plotting never computes the science).
+
+Every function takes plain column dicts (as read back from the CSV files), draws on new axes,
+and returns the figure, so ``fishexp plot RUN_DIR`` redraws exactly what a run drew.
+matplotlib is imported lazily (0.65 s) with the non-interactive Agg backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Columns = Mapping[str, np.ndarray]
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig: Any, path: Path) -> Path:
+    """Save ``fig`` to ``path`` atomically and close it."""
+    import io
+
+    from fishexp.results import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def simulation_figure(sim: Columns, title: str = "") -> Any:
+    """Open-loop path, speed and yaw rate."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    ax = axes[0]
+    ax.plot(sim["X"], sim["Y"], lw=1.2)
+    ax.plot(sim["X"][0], sim["Y"][0], "o", color="tab:red", label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="path")
+    ax.legend()
+    speed = np.hypot(sim["vx"], sim["vy"])
+    axes[1].plot(sim["t"], speed)
+    axes[1].set(xlabel="t [s]", ylabel="speed [m/s]", title="speed")
+    axes[2].plot(sim["t"], sim["omega"])
+    axes[2].set(xlabel="t [s]", ylabel="yaw rate [rad/s]", title="yaw rate")
+    for a in axes:
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def pdf_surface_figure(xg: np.ndarray, yg: np.ndarray, density: np.ndarray) -> Any:
+    """The target PDF as a 3-D surface (paper Fig. 5). ``density[i_y, i_x]``."""
+    plt = _plt()
+    fig = plt.figure(figsize=(8, 5))
+    ax = fig.add_subplot(projection="3d")
+    gx, gy = np.meshgrid(xg, yg)
+    ax.plot_surface(gx, gy, density, cmap="viridis", linewidth=0, antialiased=True)
+    ax.set(xlabel="X [m]", ylabel="Y [m]", zlabel="PDF [1/m^2]", title="target PDF")
+    return fig
+
+
+def _pdf_contours(ax: Any, xg: np.ndarray, yg: np.ndarray, density: np.ndarray) -> None:
+    ax.contourf(xg, yg, density, levels=12, cmap="Greys", alpha=0.8)
+    ax.set_xlim(xg[0], xg[-1])
+    ax.set_ylim(yg[0], yg[-1])
+    ax.set_aspect("equal")
+
+
+def plan_over_pdf_figure(plan: Columns, xg: np.ndarray, yg: np.ndarray, density: np.ndarray,
+                         ergodic_metric: float | None = None) -> Any:
+    """The plan over the PDF contours, start and end marked (paper Fig. 6)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4))
+    _pdf_contours(ax, xg, yg, density)
+    ax.plot(plan["X"], plan["Y"], color="tab:red", lw=1.5, label="plan")
+    ax.plot(plan["X"][0], plan["Y"][0], "s", color="tab:green", ms=8, label="start")
+    ax.plot(plan["X"][-1], plan["Y"][-1], "^", color="tab:blue", ms=8, label="end")
+    title = "ergodic plan"
+    if ergodic_metric is not None:
+        title += f" (E = {ergodic_metric:.4g})"
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title=title)
+    ax.legend(loc="upper right")
+    return fig
+
+
+def tracking_figure(plan: Columns, track: Columns, xg: np.ndarray, yg: np.ndarray,
+                    density: np.ndarray) -> Any:
+    """Planned versus closed-loop path over the PDF, starts marked (paper Fig. 7)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4))
+    _pdf_contours(ax, xg, yg, density)
+    ax.plot(plan["X"], plan["Y"], color="tab:red", lw=1.5, label="plan")
+    ax.plot(track["X"], track["Y"], ":", color="tab:blue", lw=1.8, label="closed loop")
+    ax.plot(plan["X"][0], plan["Y"][0], "s", color="tab:green", ms=8, label="plan start")
+    ax.plot(track["X"][0], track["Y"][0], "o", color="tab:red", ms=7, label="fish start")
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory tracking")
+    ax.legend(loc="upper right")
+    return fig
+
+
+def inputs_figure(cols: Columns, bounds: Mapping[str, Sequence[float]], title: str,
+                  step: bool = False) -> Any:
+    """Both parametrisations of the inputs over time with their box bounds.
+
+    ``bounds`` maps column names (``alpha0``, ``alpha_a``, ``u1``, ``u2``) to ``(lo, hi)``."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+    labels = {"alpha0": "alpha0 [deg]", "alpha_a": "alpha_a [deg]", "u1": "u1", "u2": "u2"}
+    for ax, name in zip(axes.ravel(), ("alpha0", "alpha_a", "u1", "u2"), strict=True):
+        scale = 180 / np.pi if name.startswith("alpha") else 1.0
+        kw = {"where": "post"} if step else {}
+        (ax.step if step else ax.plot)(cols["t"], cols[name] * scale, **kw)
+        if name in bounds:
+            for b in bounds[name]:
+                ax.axhline(b * scale, color="tab:red", ls="--", lw=0.8)
+        ax.set(ylabel=labels[name])
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set(xlabel="t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def rates_figure(cols: Columns, names: Sequence[str], bounds: Mapping[str, Sequence[float]],
+                 title: str) -> Any:
+    """Input rates over time with their limits."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.5 * len(names)), sharex=True)
+    for ax, name in zip(np.atleast_1d(axes), names, strict=True):
+        ax.step(cols["t"], cols[name], where="post")
+        for b in bounds.get(name, ()):
+            ax.axhline(b, color="tab:red", ls="--", lw=0.8)
+        ax.set(ylabel=name)
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[-1].set(xlabel="t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def convergence_figure(iterations: Columns) -> Any:
+    """Objective and ergodic metric per planner iteration."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    it = iterations["iteration"]
+    ax.semilogy(it, iterations["objective"], "o-", ms=3, label="objective J")
+    ax.semilogy(it, iterations["ergodic_metric"], "s-", ms=3, label="ergodic metric E")
+    ax.set(xlabel="iteration", title="planner convergence")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    return fig
+
+
+def errors_figure(track: Columns) -> Any:
+    """Position and heading errors over time."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    t = track["t"]
+    axes[0].plot(t, track["e_X"], label="e_X")
+    axes[0].plot(t, track["e_Y"], label="e_Y")
+    axes[0].plot(t, np.hypot(track["e_X"], track["e_Y"]), "k", lw=1, label="|e_pos|")
+    axes[0].set(ylabel="position error [m]")
+    axes[0].legend()
+    axes[1].plot(t, track["e_psi"])
+    axes[1].set(xlabel="t [s]", ylabel="heading error [rad]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("tracking errors")
+    return fig
+
+
+def solve_time_figure(solver: Columns) -> Any:
+    """NMPC solve time per control step."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(solver["t"], np.asarray(solver["solve_time_s"]) * 1e3, ".-", ms=3)
+    ax.set(xlabel="t [s]", ylabel="solve time [ms]", title="NMPC solve time per step")
+    ax.grid(alpha=0.3)
+    return fig

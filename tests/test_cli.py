@@ -1,0 +1,91 @@
+"""The command line, through Typer's CliRunner: exit codes, one-line errors, run directories."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fishexp.cli import app
+
+runner = CliRunner()
+
+BAD_SPECS = {
+    "cov": "pdf:\n  kind: gaussian\n  cov: [[0.1, 0.2], [0.2, 0.1]]\n",
+    "bounds": "constraints:\n  alpha0_deg: [10, -10]\n",
+    "dt": "plan:\n  dt: 0.3\n",
+    "dt_big": "plan:\n  horizon: 1\n  dt: 2\n",
+    "tc": "track:\n  control_horizon: 20\n",
+    "grid": "pdf: {kind: grid, file: nope.npy}\n",
+    "weight": "pdf: {kind: mixture, components: [{weight: 0, mean: [1, 1], cov: [[1, 0], [0, 1]]}]}\n",
+    "side": "domain: {size: [-1, 2]}\n",
+    "unknown": "plan: {bogus: 1}\n",
+    "syntax": "plan: [1\n",
+    "empty": "",
+    "tag": "a: !!python/object/apply:os.system [ls]\n",
+}
+
+SPEC_COMMANDS = [["validate"], ["simulate"], ["plan"], ["track"], ["run"]]
+
+
+def test_help_reads_well() -> None:
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    for command in ("validate", "schema", "simulate", "plan", "track", "run", "sweep", "show", "plot"):
+        assert command in result.output
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_SPECS))
+@pytest.mark.parametrize("command", SPEC_COMMANDS, ids=lambda c: c[0])
+def test_bad_spec_exits_2_with_one_line_and_no_run_dir(tmp_path: Path, kind: str, command: list[str]) -> None:
+    spec = tmp_path / "bad.yaml"
+    spec.write_text(BAD_SPECS[kind])
+    out = tmp_path / "out"
+    result = runner.invoke(app, [*command, str(spec), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: {spec}")
+    assert "Traceback" not in result.output
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", SPEC_COMMANDS, ids=lambda c: c[0])
+def test_missing_spec_file(tmp_path: Path, command: list[str]) -> None:
+    result = runner.invoke(app, [*command, str(tmp_path / "nope.yaml")])
+    assert result.exit_code == 2
+    assert "no such file" in result.stderr
+
+
+def test_validate_ok(experiments: Path) -> None:
+    result = runner.invoke(app, ["validate", str(experiments / "paper.yaml")])
+    assert result.exit_code == 0 and "ok" in result.output
+
+
+def test_schema_prints_json() -> None:
+    result = runner.invoke(app, ["schema"])
+    assert result.exit_code == 0
+    assert "properties" in json.loads(result.output)
+
+
+def test_simulate_writes_a_run_directory(experiments: Path, tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    result = runner.invoke(app, ["simulate", str(experiments / "physical.yaml"), "--alpha0-deg", "20",
+                                 "--alpha-a-deg", "30", "--duration", "60", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "run.json").read_text())["status"] == "ok"
+    header = (out / "simulation.csv").read_text().splitlines()[0]
+    assert header == "t,X,Y,psi,vx,vy,omega,alpha0,alpha_a,u1,u2"
+    assert (out / "figures" / "simulation.png").stat().st_size > 0
+    assert (out / "config.yaml").exists()
+    # Re-using the directory is refused and leaves it untouched.
+    again = runner.invoke(app, ["simulate", str(experiments / "physical.yaml"), "--out", str(out)])
+    assert again.exit_code == 2 and "already exists" in again.stderr
+
+
+def test_simulate_rejects_inputs_outside_the_box(experiments: Path, tmp_path: Path) -> None:
+    result = runner.invoke(app, ["simulate", str(experiments / "physical.yaml"), "--alpha-a-deg", "45",
+                                 "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "alpha_a" in result.stderr
+    assert not (tmp_path / "o").exists()

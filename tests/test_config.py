@@ -1,0 +1,164 @@
+"""Specs: defaults from SPEC, every validation rule, FILE:LINE: key.path messages, --set."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fishexp.config import ExperimentSpec, dump_spec, load_spec
+from fishexp.errors import InputError
+
+
+def write(tmp_path: Path, text: str, name: str = "spec.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def problems(path: Path, overrides: list[str] | None = None) -> list[str]:
+    with pytest.raises(InputError) as info:
+        load_spec(path, overrides)
+    return info.value.problems
+
+
+def test_defaults_follow_spec() -> None:
+    s = load_spec_from({})
+    assert s.model.preset == "corrected"
+    assert s.model.tail_frequency == pytest.approx(2 * math.pi)
+    assert s.model.k_moment.simplified == pytest.approx(0.2034)
+    assert s.constraints.alpha_a_deg == (1.2, 30.0)
+    assert s.plan.inputs == "alpha"  # corrected -> alpha
+    assert s.track.control_horizon == s.track.horizon
+    assert s.track.sim_dt == pytest.approx(s.track.sample_time / 20)
+    assert s.track.duration == s.plan.horizon
+
+
+def load_spec_from(data: dict) -> ExperimentSpec:
+    from fishexp.config import validate_data
+
+    return validate_data(data)
+
+
+def test_paper_literal_defaults_to_u_inputs() -> None:
+    s = load_spec_from({"model": {"preset": "paper_literal"},
+                        "plan": {"initial_state": {"alpha_a_deg": 2.0}}})
+    assert s.plan.inputs == "u" and s.track.inputs == "u"
+
+
+def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
+    for f in experiments.glob("*.yaml"):
+        spec = load_spec(f)
+        again = load_spec(write(tmp_path, dump_spec(spec), f"{f.stem}-resolved.yaml"))
+        assert again == spec
+
+
+@pytest.mark.parametrize(
+    ("body", "line", "key", "words"),
+    [
+        ("pdf:\n  kind: gaussian\n  cov: [[0.1, 0.2], [0.2, 0.1]]\n", 3, "pdf.cov", "positive definite"),
+        ("pdf:\n  kind: gaussian\n  cov: [[0.1, 0.0], [0.05, 0.1]]\n", 3, "pdf.cov", "symmetric"),
+        ("constraints:\n  alpha0_deg: [10, -10]\n", 2, "constraints.alpha0_deg", "low end"),
+        ("constraints:\n  u1: [0.5, 0.1]\n", 2, "constraints.u1", "low end"),
+        ("plan:\n  horizon: 5\n  dt: 0.3\n", 3, "plan.dt", "does not divide"),
+        ("plan:\n  horizon: 1\n  dt: 2\n", 3, "plan.dt", "larger than the horizon"),
+        ("track:\n  horizon: 10\n  control_horizon: 12\n", 3, "track.control_horizon", "longer than"),
+        ("pdf:\n  kind: mixture\n  components:\n    - {weight: -1, mean: [1, 1], cov: [[1, 0], [0, 1]]}\n",
+         4, "pdf.components.0.weight", "greater than 0"),
+        ("domain:\n  size: [6, 0]\n", 2, "domain.size", "positive"),
+        ("pdf:\n  kind: grid\n  file: missing.npy\n", 3, "pdf.file", "does not exist"),
+        ("plan:\n  bogus: 3\n", 2, "plan.bogus", "unknown key"),
+        ("model:\n  preset: literal\n", 2, "model.preset", "paper_literal"),
+        ("plan:\n  initial_state:\n    X: 9\n", 3, "plan.initial_state.X", "outside the domain"),
+        ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
+        ("pdf:\n  kind: cone\n", 2, "pdf", "gaussian, mixture, uniform, grid"),
+        ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
+    ],
+)
+def test_each_rule_names_file_line_and_key(tmp_path: Path, body: str, line: int, key: str,
+                                           words: str) -> None:
+    path = write(tmp_path, "name: t\n" + body)
+    found = problems(path)
+    assert len(found) == 1, found
+    where, keypath, message = found[0].split(": ", 2)
+    assert where == f"{path}:{line + 1}"
+    assert keypath == key
+    assert words in message
+
+
+def test_grid_file_rules(tmp_path: Path) -> None:
+    np.save(tmp_path / "neg.npy", -np.ones((5, 5)))
+    np.save(tmp_path / "flat.npy", np.ones(5))
+    (tmp_path / "ok.csv").write_text("\n".join(",".join("1" for _ in range(4)) for _ in range(3)))
+    assert "non-negative" in problems(write(tmp_path, "pdf: {kind: grid, file: neg.npy}\n"))[0]
+    assert "2-D array" in problems(write(tmp_path, "pdf: {kind: grid, file: flat.npy}\n"))[0]
+    spec = load_spec(write(tmp_path, "pdf: {kind: grid, file: ok.csv}\n"))
+    assert spec.pdf.values().shape == (3, 4)
+    assert Path(spec.pdf.file).is_absolute()  # config.yaml stays valid when copied elsewhere
+
+
+def test_several_problems_are_all_reported(tmp_path: Path) -> None:
+    found = problems(write(tmp_path, "plan:\n  dt: 0.3\n  bogus: 1\nseed: -1\n"))
+    assert len(found) == 3
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [("", "empty"), ("plan: [1\n", "YAML error"),
+     ("a: !!python/object/apply:os.system [ls]\n", "not allowed"),
+     ("- 1\n- 2\n", "expected a mapping"), ("seed: 1\nseed: 2\n", "duplicate key")],
+)
+def test_bad_yaml_is_one_clear_line(tmp_path: Path, text: str, words: str) -> None:
+    found = problems(write(tmp_path, text))
+    assert len(found) == 1 and words in found[0]
+    assert found[0].startswith(str(tmp_path / "spec.yaml"))
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    assert "no such file" in problems(tmp_path / "nope.yaml")[0]
+
+
+def test_set_overrides_nested_keys_parsed_as_yaml(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: t\n")
+    s = load_spec(path, ["plan.dt=0.05", "track.Q=[1, 2, 3]", "model.params.L=0.1"])
+    assert s.plan.dt == 0.05 and s.track.Q == (1.0, 2.0, 3.0) and s.model.params.L == 0.1
+
+
+def test_set_with_bad_key_or_value_says_set(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: t\n")
+    assert problems(path, ["plan.bogus=1"]) == ["--set: plan.bogus: unknown key"]
+    assert problems(path, ["plan.dt=-1"])[0].startswith("--set: plan.dt:")
+    assert "KEY=VALUE" in problems(path, ["plan.dt"])[0]
+
+
+def test_deg_keys_are_degrees() -> None:
+    s = load_spec_from({})
+    box = s.constraints.box("alpha")
+    assert box.hi[0] == pytest.approx(math.radians(50))
+    assert box.lo[1] == pytest.approx(math.radians(1.2))
+
+
+def test_schema_is_json_serialisable() -> None:
+    import json
+
+    schema = ExperimentSpec.model_json_schema()
+    assert "plan" in schema["properties"]
+    json.dumps(schema)
+
+
+def test_experiments_are_commented_and_valid(experiments: Path) -> None:
+    for name in ("paper", "physical", "smoke"):
+        path = experiments / f"{name}.yaml"
+        assert "#" in path.read_text()
+        load_spec(path)
+    paper = load_spec(experiments / "paper.yaml")
+    assert paper.model.preset == "paper_literal" and paper.plan.inputs == "u"
+    assert (paper.plan.horizon, paper.plan.dt, paper.plan.harmonics) == (5.0, 0.1, 20)
+    assert paper.plan.ergodic_weight == 20 and paper.plan.control_weight == 0.01
+    assert (paper.track.horizon, paper.track.sample_time) == (1.5, 0.1)
+    assert paper.track.Q == 0.9 and paper.track.R == 0.001
+    assert yaml.safe_load((experiments / "paper.yaml").read_text())["pdf"]["mean"] == [3.0, 1.0]

@@ -1,0 +1,61 @@
+"""Run directories: atomic files, never overwritten, failed runs say so."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fishexp.errors import InputError
+from fishexp.results import RunDirectory, csv_text, read_csv, read_run_status
+
+
+def test_run_json_goes_running_then_ok(tmp_path: Path) -> None:
+    run = RunDirectory.create("x", tmp_path / "r")
+    with run.running("plan", ["fishexp", "plan"], seed=3):
+        assert read_run_status(run.path) == "running"
+    info = json.loads((run.path / "run.json").read_text())
+    assert info["status"] == "ok" and info["seed"] == 3 and info["error"] is None
+    assert info["versions"]["numpy"] == np.__version__
+    assert info["wall_time_s"] >= 0
+
+
+def test_an_escaping_exception_marks_the_run_failed(tmp_path: Path) -> None:
+    run = RunDirectory.create("x", tmp_path / "r")
+    with pytest.raises(RuntimeError), run.running("plan", [], seed=0):
+        raise RuntimeError("line search failed")
+    info = json.loads((run.path / "run.json").read_text())
+    assert info["status"] == "failed" and "line search failed" in info["error"]
+
+
+def test_existing_directory_is_never_overwritten(tmp_path: Path) -> None:
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "keep.txt").write_text("old")
+    with pytest.raises(InputError, match="already exists"):
+        RunDirectory.create("x", tmp_path / "r")
+    assert (tmp_path / "r" / "keep.txt").read_text() == "old"
+
+
+def test_default_names_are_stamped_and_unique(tmp_path: Path) -> None:
+    a = RunDirectory.create("demo", root=tmp_path)
+    b = RunDirectory.create("demo", root=tmp_path)
+    assert a.path != b.path and a.path.name.endswith("demo") and a.path.name[:8].isdigit()
+
+
+def test_writes_leave_no_temporary_files(tmp_path: Path) -> None:
+    run = RunDirectory.create("x", tmp_path / "r")
+    run.write_json("metrics.json", {"a": float("nan"), "b": np.float64(2.0)})
+    run.update_metrics("track", {"rmse": 0.1})
+    assert sorted(p.name for p in run.path.iterdir()) == ["metrics.json"]
+    assert json.loads(run.file("metrics.json").read_text()) == {"a": None, "b": 2.0, "track": {"rmse": 0.1}}
+
+
+def test_csv_round_trips_floats_exactly(tmp_path: Path) -> None:
+    x = np.random.default_rng(0).normal(size=7)
+    path = tmp_path / "a.csv"
+    path.write_text(csv_text({"t": np.arange(7.0), "x": x, "status": ["ok"] * 7}))
+    cols = read_csv(path)
+    np.testing.assert_array_equal(cols["x"], x)
+    assert list(cols["status"]) == ["ok"] * 7
