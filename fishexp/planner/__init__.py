@@ -16,7 +16,9 @@ __all__ = ["PlanProblem", "PlanResult", "PlanningError", "plan_metrics", "solve"
 Method = Literal["pto", "direct"]
 
 
-def solve(problem: PlanProblem, method: Method = "pto", callback: Callback | None = None) -> PlanResult:
+def solve(
+    problem: PlanProblem, method: Method = "pto", callback: Callback | None = None
+) -> PlanResult:
     """Plan with ``method``; ``callback`` receives each iteration's record (PTO: per iteration
     including the initial guess; direct: per IPOPT iteration)."""
     if method == "pto":

@@ -60,7 +60,7 @@ class Horizon:
         self._proj = s.P.mapaccum("proj", n)
 
     def linearize(self, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``A_i = dF/dz``, ``B_i = dF/dw`` at ``(z_i, w_i)``, shapes ``(N, 8, 8)``, ``(N, 8, 2)``."""
+        """``A_i = dF/dz``, ``B_i = dF/dw`` at ``(z_i, w_i)``: ``(N, 8, 8)``, ``(N, 8, 2)``."""
         n = self.n
         _, A, B = self._jac(z[:-1].T, w.T)
         A = np.asarray(A).reshape(8, n, 8).transpose(1, 0, 2)

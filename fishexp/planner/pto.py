@@ -43,8 +43,8 @@ Callback = Callable[[dict[str, float]], None]
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
-REL_CHANGE_TOL = 1e-10
-LM_INITIAL, LM_MIN, LM_MAX = 1e-3, 1e-12, 1e12  # stop when |J_k - J_{k+1}| <= REL_CHANGE_TOL * |J_k|
+REL_CHANGE_TOL = 1e-10  # stop when |J_k - J_{k+1}| <= REL_CHANGE_TOL * |J_k|
+LM_INITIAL, LM_MIN, LM_MAX = 1e-3, 1e-12, 1e12  # Levenberg-Marquardt weight (newton)
 
 
 # --------------------------------------------------------------------------- LQ machinery
@@ -381,7 +381,10 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
             )
         if problem.descent == "newton":
             # Trust-region bookkeeping: a full step means the model is trusted -> shrink.
-            lm = max(lm / 3.0, LM_MIN) if gamma >= 0.999 else min(lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
+            if gamma >= 0.999:
+                lm = max(lm / 3.0, LM_MIN)
+            else:
+                lm = min(lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
         J_old = parts.objective
         z, w, parts = accepted
         history.append(_record(it, parts, gamma, dder))
