@@ -36,8 +36,11 @@ __all__ = [
 # Gaussians are integrated over mean +- _TAIL sigma only: exp(-_TAIL^2 / 2) ~ 1e-31 beyond.
 _TAIL = 12.0
 # Gauss-Legendre order per panel. Panels are at most one sigma and ~2 rad of the highest
-# harmonic wide, where a degree-31 exact rule is accurate to machine precision.
-_GL_ORDER = 16
+# harmonic wide, where a degree-15 exact rule already reaches ~1e-15 (checked against the
+# closed form with the complex error function; orders 8 to 16 agree).
+_GL_ORDER = 8
+# Elements per temporary (nodes x harmonics) in the nested quadrature: bounds memory (~32 MB).
+_CHUNK = 4_000_000
 # Safety cap on panels per axis (a needle-like Gaussian would otherwise ask for millions).
 _MAX_PANELS = 20_000
 # Total mass below which a PDF is considered to have no support in the domain.
@@ -241,9 +244,11 @@ class ErgodicBasis:
         # Jacobian rows: dc_k/dX_i = w_i dCx[i,k1] Cy[i,k2] / h_k, scaled by sqrt(2 Lambda_k).
         scale = np.sqrt(2.0 * self.lam) / self.h
         m = (self.K + 1) ** 2
-        jac = np.empty((n, 2, m))
-        jac[:, 0, :] = (w[:, None, None] * dcx[:, :, None] * cy[:, None, :] * scale).reshape(n, m)
-        jac[:, 1, :] = (w[:, None, None] * cx[:, :, None] * dcy[:, None, :] * scale).reshape(n, m)
+        # Written in place: fresh (N+1, K+1, K+1) temporaries cost more than the arithmetic.
+        jac = np.empty((n, 2, self.K + 1, self.K + 1))
+        np.multiply((w[:, None] * dcx)[:, :, None], cy[:, None, :], out=jac[:, 0])
+        np.multiply((w[:, None] * cx)[:, :, None], dcy[:, None, :], out=jac[:, 1])
+        jac *= scale
         A = jac.reshape(2 * n, m).T
         return E, grad, A, blocks
 
@@ -370,10 +375,14 @@ def _gaussian_moments(
     ylo = np.clip(mu - _TAIL * sc, 0.0, L2)
     yhi = np.clip(mu + _TAIL * sc, 0.0, L2)
     n_in = _n_panels(min(L2, 2 * _TAIL * sc), min(sc, _phase_width(L2, K)))
-    y, wy = _composite_gl(ylo, yhi, n_in)  # (n_x, n_in * order); empty rows get zero weight
-    fy = wy * _normal_pdf(y - mu[:, None], 0.0, sc)
     ky = np.pi * np.arange(K + 1) / L2
-    inner = np.einsum("ij,ijk->ik", fy, np.cos(y[:, :, None] * ky))  # (n_x, K+1)
+    inner = np.empty((x.shape[0], K + 1))  # inner[i, k2] = int N(y | x_i) cos(k2 pi y/L2) dy
+    rows = max(1, _CHUNK // (n_in * _GL_ORDER * (K + 1)))
+    for start in range(0, x.shape[0], rows):
+        sl = slice(start, start + rows)
+        y, wy = _composite_gl(ylo[sl], yhi[sl], n_in)  # empty rows [L2, L2] get zero weight
+        fy = wy * _normal_pdf(y - mu[sl, None], 0.0, sc)
+        inner[sl] = np.einsum("ij,ijk->ik", fy, np.cos(y[:, :, None] * ky))
     fx = wx * _normal_pdf(x, mx, sx)
     cx = np.cos(np.outer(x, np.pi * np.arange(K + 1) / L1))
     out = (cx * fx[:, None]).T @ inner
