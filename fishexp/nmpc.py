@@ -408,7 +408,8 @@ class _NlpBackend(_Backend):
         w = np.asarray(sol["x"]).ravel()
         lam_out = {"lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         status = str(st.get("return_status", st.get("unified_return_status", "")))
-        return w, lam_out, bool(st.get("success", False)), status, int(st.get("iter_count", -1)), float(sol["f"])
+        ok = bool(st.get("success", False))
+        return w, lam_out, ok, status, int(st.get("iter_count", -1)), float(sol["f"])
 
 
 def _gen_deps(solver: Any, path: Path) -> None:
