@@ -70,3 +70,99 @@ def pdf(spec: ExperimentSpec):
     if isinstance(p, GridSpec):
         return ergodic.GridPDF(p.values())
     raise ValueError(f"unknown pdf kind {p.kind!r}")
+
+
+def ergodic_target(spec: ExperimentSpec):  # noqa: ANN201 - (ErgodicBasis, phi)
+    """The cosine basis of the spec's domain and the target PDF's coefficients."""
+    from fishexp.ergodic import ErgodicBasis
+
+    basis = ErgodicBasis(tuple(spec.domain.size), spec.plan.harmonics)
+    return basis, pdf(spec).coefficients(basis)
+
+
+def plan_problem(spec: ExperimentSpec):  # noqa: ANN201 - PlanProblem
+    """The planner's problem (SPEC §4) for the spec."""
+    from fishexp.planner import PlanProblem
+
+    basis, phi = ergodic_target(spec)
+    p = spec.plan
+    return PlanProblem(
+        model=fish_model(spec),
+        inputs=p.inputs,
+        box=spec.constraints.box(p.inputs),
+        basis=basis,
+        phi=phi,
+        z0=initial_augmented_state(spec),
+        horizon=p.horizon,
+        dt=p.dt,
+        substeps=p.substeps,
+        ergodic_weight=p.ergodic_weight,
+        control_weight=p.R,
+        barrier_weight=p.barrier_weight,
+        domain_barrier=p.domain_barrier,
+        max_iterations=p.max_iterations,
+        tolerance=p.tolerance,
+        descent=p.descent,
+    )
+
+
+def track_problem(spec: ExperimentSpec, cache_dir: object = None):  # noqa: ANN201 - TrackProblem
+    """The NMPC tracking problem (SPEC §5) for the spec: simplified controller, mismatched plant."""
+    from fishexp.nmpc import TrackProblem
+
+    t = spec.track
+    return TrackProblem(
+        controller=fish_model(spec),
+        plant=plant_model(spec),
+        inputs=t.inputs,
+        box=spec.constraints.box(t.inputs),
+        sample_time=t.sample_time,
+        horizon_steps=round(t.horizon / t.sample_time),
+        control_horizon_steps=round((t.control_horizon or t.horizon) / t.sample_time),
+        substeps=t.substeps,
+        Q=np.asarray(t.Q, dtype=float),
+        R=np.asarray(t.R, dtype=float),
+        solver=t.solver,
+        jit=t.jit,
+        cache_dir=cache_dir,
+        sim_dt=t.sim_dt,
+        duration=t.duration,
+        initial_offset=(t.initial_offset.X, t.initial_offset.Y, t.initial_offset.psi),
+        current=tuple(t.current),
+        noise_std=t.noise.std,
+        max_consecutive_failures=t.max_consecutive_failures,
+    )
+
+
+def both_parametrisations(p: np.ndarray, inputs: str) -> dict[str, np.ndarray]:
+    """``alpha0, alpha_a, u1, u2`` columns from inputs ``p`` (``(n, 2)``) of one parametrisation."""
+    from fishexp.model import u_to_alpha
+
+    p = np.asarray(p, dtype=float)
+    if inputs == "alpha":
+        a0, aa = p[:, 0], p[:, 1]
+        u1, u2 = alpha_to_u(a0, aa)
+    else:
+        u1, u2 = p[:, 0], p[:, 1]
+        a0, aa = u_to_alpha(u1, u2)
+    return {"alpha0": a0, "alpha_a": aa, "u1": u1, "u2": u2}
+
+
+def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> dict[str, np.ndarray]:
+    """SPEC §7 ``plan.csv`` columns. Row ``i``'s rates act on ``[t_i, t_{i+1})``; the last row,
+    which starts no interval, carries zero rates."""
+    w_full = np.vstack([w, np.zeros((1, 2))])
+    cols = {"t": t, "X": z[:, 3], "Y": z[:, 4], "psi": z[:, 5], "vx": z[:, 0], "vy": z[:, 1],
+            "omega": z[:, 2]}
+    cols.update(both_parametrisations(z[:, 6:8], inputs))
+    cols.update(w1=w_full[:, 0], w2=w_full[:, 1])
+    return cols
+
+
+def reference_from_plan(plan: dict[str, np.ndarray], inputs: str):  # noqa: ANN201 - Reference
+    """The tracker's reference from the columns of a ``plan.csv``."""
+    from fishexp.nmpc import Reference
+
+    p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
+    return Reference(t=plan["t"], X=plan["X"], Y=plan["Y"], psi=plan["psi"], p0=p0,
+                     vx0=float(plan["vx"][0]), vy0=float(plan["vy"][0]), omega0=float(plan["omega"][0]))

@@ -123,17 +123,13 @@ def _not_yet(command: str) -> None:
     raise typer.Exit(2)
 
 
-def _spec_then_not_yet(spec: Path, set_: list[str] | None, command: str) -> None:
-    from fishexp.config import load_spec
-
-    _guard(lambda: load_spec(spec, set_ or []))
-    _not_yet(command)
-
-
 @app.command()
 def plan(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
     """Ergodic trajectory plan (writes plan.csv, plan_iterations.csv, metrics.json, figures)."""
-    _spec_then_not_yet(spec, set_, "plan")
+    from fishexp import commands
+
+    path, _ = _guard(lambda: commands.plan(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
+    typer.echo(f"results in {path}")
 
 
 @app.command()
@@ -145,13 +141,19 @@ def track(
     quiet: QuietOpt = False,
 ) -> None:
     """NMPC tracking of a plan (plans first when --plan is not given)."""
-    _spec_then_not_yet(spec, set_, "track")
+    from fishexp import commands
+
+    path, _ = _guard(lambda: commands.track(spec, set_ or [], out, sys.argv, plan_dir, _echo(quiet), quiet))
+    typer.echo(f"results in {path}")
 
 
 @app.command()
 def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
     """Plan then track: the paper's whole pipeline, in one run directory."""
-    _spec_then_not_yet(spec, set_, "run")
+    from fishexp import commands
+
+    path, _ = _guard(lambda: commands.run_pipeline(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
+    typer.echo(f"results in {path}")
 
 
 @app.command()

@@ -7,6 +7,7 @@ creates a run directory, so bad input leaves nothing behind.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 
 from fishexp import build
 from fishexp.config import ExperimentSpec, dump_spec, load_spec
-from fishexp.errors import InputError
+from fishexp.errors import ComputationError, InputError
 from fishexp.results import RunDirectory
 
 Echo = Callable[[str], None]
@@ -76,3 +77,172 @@ def simulate(
                    run.file("figures/simulation.png"))
     echo(f"speed {metrics['steady_speed']:.5g} m/s, turning radius {metrics['turning_radius']:.4g} m")
     return run.path, metrics
+
+
+# ----------------------------------------------------------------------------- plan / track / run
+def _problem_or_input_error(spec_path: Path, make: Callable[[], Any]) -> Any:
+    """Build a computation's problem before any run directory exists; its ValueErrors are bad input."""
+    try:
+        return make()
+    except ValueError as exc:
+        raise InputError(f"{spec_path}: {exc}") from None
+
+
+def _progress_bar(quiet: bool, label: str) -> Any:
+    """A rich progress bar on stderr (or a no-op) used as ``with bar as update: update(i, n)``."""
+    if quiet:
+        return contextlib.nullcontext(lambda i, n: None)
+
+    @contextlib.contextmanager
+    def bar() -> Any:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                      console=Console(stderr=True), transient=True) as progress:
+            task = progress.add_task(label, total=None)
+
+            def update(i: int, n: int) -> None:
+                progress.update(task, completed=i, total=n)
+
+            yield update
+
+    return bar()
+
+
+def run_plan(spec: ExperimentSpec, problem: Any, run: RunDirectory, echo: Echo) -> dict[str, Any]:
+    """Plan, write ``plan.csv``, ``plan_iterations.csv`` and the ``plan`` metrics."""
+    from fishexp.planner import PlanningError, plan_metrics, solve
+
+    def callback(rec: dict[str, float]) -> None:
+        echo(f"  plan iter {int(rec['iteration']):3d}  J {rec['objective']:.6g}  E {rec['ergodic_metric']:.6g}"
+             f"  step {rec['step']:.3g}  dJ {rec['dir_derivative']:.3g}")
+
+    try:
+        result = solve(problem, spec.plan.method, callback)
+    except PlanningError as exc:
+        if exc.result is not None:  # keep the last good iterate for diagnosis; run.json says failed
+            _write_plan(run, problem, exc.result)
+        raise ComputationError(f"planning failed: {exc}") from None
+    _write_plan(run, problem, result)
+    metrics = plan_metrics(problem, result)
+    run.update_metrics("plan", metrics)
+    if not result.converged:
+        echo(f"warning: the plan did not converge within {spec.plan.max_iterations} iterations "
+             f"({result.message}); written with converged: false")
+    return metrics
+
+
+def _write_plan(run: RunDirectory, problem: Any, result: Any) -> None:
+    run.write_csv("plan.csv", build.plan_columns(result.t, result.z, result.w, problem.inputs))
+    keys = ("iteration", "objective", "ergodic_metric", "control_effort", "step", "dir_derivative")
+    run.write_csv("plan_iterations.csv", {k: np.array([h[k] for h in result.history], dtype=float)
+                                          for k in keys})
+
+
+def run_track(spec: ExperimentSpec, problem: Any, plan_cols: dict[str, np.ndarray], run: RunDirectory,
+              quiet: bool) -> dict[str, Any]:
+    """Close the loop on the plan, write ``track.csv``, ``track_solver.csv`` and ``track`` metrics."""
+    from fishexp.closed_loop import TrackingError, simulate_closed_loop, track_metrics
+
+    reference = build.reference_from_plan(plan_cols, problem.inputs)
+    rng = np.random.default_rng(spec.seed)
+    with _progress_bar(quiet, "NMPC") as update:
+        try:
+            result = simulate_closed_loop(problem, reference, rng, progress=update)
+        except TrackingError as exc:
+            raise ComputationError(f"tracking failed: {exc}") from None
+    run.write_csv("track.csv", result.to_columns())
+    run.write_csv("track_solver.csv", result.solver_columns())
+    basis, phi = build.ergodic_target(spec)
+    metrics = track_metrics(problem, result, basis, phi)
+    metrics.update(build_time_s=result.build_time_s, compile_time_s=result.compile_time_s)
+    run.update_metrics("track", metrics)
+    return metrics
+
+
+def _read_plan_dir(plan_dir: Path) -> dict[str, np.ndarray]:
+    from fishexp.results import read_csv, read_run_status
+
+    path = Path(plan_dir) / "plan.csv"
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (--plan takes the run directory of a plan)")
+    status = read_run_status(Path(plan_dir))
+    if status != "ok":
+        raise InputError(f"{plan_dir}/run.json: status is {status!r}; track only a plan whose run is ok")
+    try:
+        cols = read_csv(path)
+    except (OSError, ValueError, IndexError) as exc:
+        raise InputError(f"{path}: cannot be read: {exc}") from None
+    missing = {"t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2"} - set(cols)
+    if missing or len(cols.get("t", ())) < 2:
+        raise InputError(f"{path}: not a plan (missing columns {sorted(missing)} or fewer than 2 rows)")
+    return cols
+
+
+def _summary(plan_m: dict[str, Any] | None, track_m: dict[str, Any] | None) -> str:
+    parts = []
+    if plan_m:
+        parts.append(f"plan E {plan_m['ergodic_metric']:.4g} (J {plan_m['objective']:.4g}, "
+                     f"{plan_m['iterations']} it, {plan_m['solve_time_s']:.3g} s)")
+    if track_m:
+        med = track_m["solve_time_median_s"]
+        parts.append(f"tracking RMSE {track_m['rmse_position'] * 100:.3g} cm "
+                     f"(late {track_m['rmse_position_late'] * 100:.3g} cm), median NMPC step "
+                     f"{med * 1e3:.3g} ms, {track_m['solver_failures']} solver failures")
+    return "; ".join(parts)
+
+
+def plan(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str], echo: Echo = _noop,
+         quiet: bool = False) -> tuple[Path, dict[str, Any]]:
+    """``fishexp plan``: an ergodic plan in a new run directory."""
+    spec = load_spec(spec_path, overrides)
+    problem = _problem_or_input_error(spec_path, lambda: build.plan_problem(spec))
+    run = open_run(spec, out, "plan", argv)
+    with run.running("plan", argv, spec.seed):
+        metrics = run_plan(spec, problem, run, echo)
+        from fishexp import report
+
+        report.draw(run.path)
+    echo(_summary(metrics, None))
+    return run.path, metrics
+
+
+def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
+          plan_dir: Path | None = None, echo: Echo = _noop, quiet: bool = False) -> tuple[Path, dict[str, Any]]:
+    """``fishexp track``: NMPC tracking of a written plan, or of a fresh one (then like ``run``)."""
+    if plan_dir is None:
+        return run_pipeline(spec_path, overrides, out, argv, echo, quiet, command="track")
+    spec = load_spec(spec_path, overrides)
+    plan_cols = _read_plan_dir(plan_dir)
+    problem = _problem_or_input_error(spec_path, lambda: build.track_problem(spec))
+    run = open_run(spec, out, "track", argv)
+    with run.running("track", argv, spec.seed):
+        run.write_csv("plan.csv", plan_cols)  # the reference, so the run stands on its own
+        metrics = run_track(spec, problem, plan_cols, run, quiet)
+        run.info["plan_source"] = str(Path(plan_dir).resolve())
+        from fishexp import report
+
+        report.draw(run.path)
+    echo(_summary(None, metrics))
+    return run.path, metrics
+
+
+def run_pipeline(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
+                 echo: Echo = _noop, quiet: bool = False, command: str = "run") -> tuple[Path, dict[str, Any]]:
+    """``fishexp run``: plan, then track the plan, in one run directory."""
+    spec = load_spec(spec_path, overrides)
+    plan_problem = _problem_or_input_error(spec_path, lambda: build.plan_problem(spec))
+    track_problem = _problem_or_input_error(spec_path, lambda: build.track_problem(spec))
+    run = open_run(spec, out, command, argv)
+    with run.running(command, argv, spec.seed):
+        plan_m = run_plan(spec, plan_problem, run, echo)
+        from fishexp.results import read_csv
+
+        plan_cols = read_csv(run.file("plan.csv"))
+        track_m = run_track(spec, track_problem, plan_cols, run, quiet)
+        from fishexp import report
+
+        report.draw(run.path)
+    echo(_summary(plan_m, track_m))
+    return run.path, {"plan": plan_m, "track": track_m}
