@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fishexp.config import ExperimentSpec, GridSpec
 from fishexp.model import FishModel, TableI, alpha_to_u
+
+if TYPE_CHECKING:  # heavy modules are imported lazily
+    from fishexp.ergodic import ErgodicBasis, TargetPDF
+    from fishexp.nmpc import Reference, TrackProblem
+    from fishexp.planner import PlanProblem
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -55,7 +62,7 @@ def initial_augmented_state(spec: ExperimentSpec) -> np.ndarray:
     return np.concatenate([[s.vx, s.vy, s.omega, s.X, s.Y, s.psi], initial_inputs(spec, spec.plan.inputs)])
 
 
-def pdf(spec: ExperimentSpec):
+def pdf(spec: ExperimentSpec) -> TargetPDF:
     """The target PDF object of ``fishexp.ergodic``."""
     from fishexp import ergodic
 
@@ -72,7 +79,7 @@ def pdf(spec: ExperimentSpec):
     raise ValueError(f"unknown pdf kind {p.kind!r}")
 
 
-def ergodic_target(spec: ExperimentSpec):  # noqa: ANN201 - (ErgodicBasis, phi)
+def ergodic_target(spec: ExperimentSpec) -> tuple[ErgodicBasis, np.ndarray]:
     """The cosine basis of the spec's domain and the target PDF's coefficients."""
     from fishexp.ergodic import ErgodicBasis
 
@@ -80,7 +87,7 @@ def ergodic_target(spec: ExperimentSpec):  # noqa: ANN201 - (ErgodicBasis, phi)
     return basis, pdf(spec).coefficients(basis)
 
 
-def plan_problem(spec: ExperimentSpec):  # noqa: ANN201 - PlanProblem
+def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     """The planner's problem (SPEC §4) for the spec."""
     from fishexp.planner import PlanProblem
 
@@ -106,7 +113,7 @@ def plan_problem(spec: ExperimentSpec):  # noqa: ANN201 - PlanProblem
     )
 
 
-def track_problem(spec: ExperimentSpec, cache_dir: object = None):  # noqa: ANN201 - TrackProblem
+def track_problem(spec: ExperimentSpec, cache_dir: Path | None = None) -> TrackProblem:
     """The NMPC tracking problem (SPEC §5) for the spec: simplified controller, mismatched plant."""
     from fishexp.nmpc import TrackProblem
 
@@ -159,7 +166,7 @@ def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> di
     return cols
 
 
-def reference_from_plan(plan: dict[str, np.ndarray], inputs: str):  # noqa: ANN201 - Reference
+def reference_from_plan(plan: dict[str, np.ndarray], inputs: str) -> Reference:
     """The tracker's reference from the columns of a ``plan.csv``."""
     from fishexp.nmpc import Reference
 

@@ -115,8 +115,8 @@ def run_plan(spec: ExperimentSpec, problem: Any, run: RunDirectory, echo: Echo) 
     from fishexp.planner import PlanningError, plan_metrics, solve
 
     def callback(rec: dict[str, float]) -> None:
-        echo(f"  plan iter {int(rec['iteration']):3d}  J {rec['objective']:.6g}  E {rec['ergodic_metric']:.6g}"
-             f"  step {rec['step']:.3g}  dJ {rec['dir_derivative']:.3g}")
+        echo(f"  plan iter {int(rec['iteration']):3d}  J {rec['objective']:.6g}"
+             f"  E {rec['ergodic_metric']:.6g}  step {rec['step']:.3g}  dJ {rec['dir_derivative']:.3g}")
 
     try:
         result = solve(problem, spec.plan.method, callback)
@@ -209,7 +209,8 @@ def plan(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str
 
 
 def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
-          plan_dir: Path | None = None, echo: Echo = _noop, quiet: bool = False) -> tuple[Path, dict[str, Any]]:
+          plan_dir: Path | None = None, echo: Echo = _noop,
+          quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     """``fishexp track``: NMPC tracking of a written plan, or of a fresh one (then like ``run``)."""
     if plan_dir is None:
         return run_pipeline(spec_path, overrides, out, argv, echo, quiet, command="track")
@@ -229,7 +230,8 @@ def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[st
 
 
 def run_pipeline(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
-                 echo: Echo = _noop, quiet: bool = False, command: str = "run") -> tuple[Path, dict[str, Any]]:
+                 echo: Echo = _noop, quiet: bool = False,
+                 command: str = "run") -> tuple[Path, dict[str, Any]]:
     """``fishexp run``: plan, then track the plan, in one run directory."""
     spec = load_spec(spec_path, overrides)
     plan_problem = _problem_or_input_error(spec_path, lambda: build.plan_problem(spec))
