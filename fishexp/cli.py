@@ -118,11 +118,6 @@ def simulate(
     typer.echo(str(path))
 
 
-def _not_yet(command: str) -> None:
-    _err(f"error: `fishexp {command}` is not available yet in this version")
-    raise typer.Exit(2)
-
-
 @app.command()
 def plan(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
     """Ergodic trajectory plan (writes plan.csv, plan_iterations.csv, metrics.json, figures)."""
@@ -164,20 +159,34 @@ def sweep(
     out: OutOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
-    """Many runs from one file, locally or on a Dask cluster; re-running resumes."""
-    _not_yet("sweep")
+    """Many runs from one file, locally or on a Dask cluster; re-running into the same --out resumes."""
+    from fishexp import commands
+
+    path, rows = _guard(lambda: commands.sweep(sweep_file, out, workers, scheduler, quiet))
+    failed = sum(1 for r in rows.values() if r["status"] != "ok")
+    typer.echo(f"results in {path} ({len(rows) - failed} ok, {failed} failed)")
+    if failed:
+        raise typer.Exit(1)
 
 
 @app.command()
-def show(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.")]) -> None:
-    """Summary of a run or a sweep."""
-    _not_yet("show")
+def show(
+    run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)],
+    sort: Annotated[str | None, typer.Option(help="Sort a sweep's cases by this metric.")] = None,
+) -> None:
+    """Summary of a run (status and metrics) or of a sweep (one row per case)."""
+    from fishexp import commands
+
+    _guard(lambda: commands.show(run_dir, sort))
 
 
 @app.command()
-def plot(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.")]) -> None:
+def plot(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)]) -> None:
     """Re-draw the figures of a run or sweep from its CSV files."""
-    _not_yet("plot")
+    from fishexp import commands
+
+    files = _guard(lambda: commands.plot(run_dir))
+    typer.echo(f"{len(files)} figures in {Path(run_dir) / 'figures'}")
 
 
 def main(argv: list[str] | None = None) -> Any:  # pragma: no cover - console entry

@@ -80,12 +80,12 @@ def simulate(
 
 
 # ----------------------------------------------------------------------------- plan / track / run
-def _problem_or_input_error(spec_path: Path, make: Callable[[], Any]) -> Any:
+def _problem_or_input_error(source: str, make: Callable[[], Any]) -> Any:
     """Build a computation's problem before any run directory exists; its ValueErrors are bad input."""
     try:
         return make()
     except ValueError as exc:
-        raise InputError(f"{spec_path}: {exc}") from None
+        raise InputError(f"{source}: {exc}") from None
 
 
 def _progress_bar(quiet: bool, label: str) -> Any:
@@ -196,8 +196,12 @@ def _summary(plan_m: dict[str, Any] | None, track_m: dict[str, Any] | None) -> s
 def plan(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str], echo: Echo = _noop,
          quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     """``fishexp plan``: an ergodic plan in a new run directory."""
-    spec = load_spec(spec_path, overrides)
-    problem = _problem_or_input_error(spec_path, lambda: build.plan_problem(spec))
+    return plan_spec(load_spec(spec_path, overrides), str(spec_path), out, argv, echo, quiet)
+
+
+def plan_spec(spec: ExperimentSpec, source: str, out: Path | None, argv: list[str], echo: Echo = _noop,
+              quiet: bool = False) -> tuple[Path, dict[str, Any]]:
+    problem = _problem_or_input_error(source, lambda: build.plan_problem(spec))
     run = open_run(spec, out, "plan", argv)
     with run.running("plan", argv, spec.seed):
         metrics = run_plan(spec, problem, run, echo)
@@ -205,18 +209,23 @@ def plan(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str
 
         report.draw(run.path)
     echo(_summary(metrics, None))
-    return run.path, metrics
+    return run.path, {"plan": metrics}
 
 
 def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
           plan_dir: Path | None = None, echo: Echo = _noop,
           quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     """``fishexp track``: NMPC tracking of a written plan, or of a fresh one (then like ``run``)."""
-    if plan_dir is None:
-        return run_pipeline(spec_path, overrides, out, argv, echo, quiet, command="track")
     spec = load_spec(spec_path, overrides)
+    if plan_dir is None:
+        return run_spec(spec, str(spec_path), out, argv, echo, quiet, command="track")
+    return track_spec(spec, str(spec_path), out, argv, plan_dir, echo, quiet)
+
+
+def track_spec(spec: ExperimentSpec, source: str, out: Path | None, argv: list[str], plan_dir: Path,
+               echo: Echo = _noop, quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     plan_cols = _read_plan_dir(plan_dir)
-    problem = _problem_or_input_error(spec_path, lambda: build.track_problem(spec))
+    problem = _problem_or_input_error(source, lambda: build.track_problem(spec))
     run = open_run(spec, out, "track", argv)
     with run.running("track", argv, spec.seed):
         run.write_csv("plan.csv", plan_cols)  # the reference, so the run stands on its own
@@ -226,16 +235,19 @@ def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[st
 
         report.draw(run.path)
     echo(_summary(None, metrics))
-    return run.path, metrics
+    return run.path, {"track": metrics}
 
 
 def run_pipeline(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str],
-                 echo: Echo = _noop, quiet: bool = False,
-                 command: str = "run") -> tuple[Path, dict[str, Any]]:
+                 echo: Echo = _noop, quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     """``fishexp run``: plan, then track the plan, in one run directory."""
-    spec = load_spec(spec_path, overrides)
-    plan_problem = _problem_or_input_error(spec_path, lambda: build.plan_problem(spec))
-    track_problem = _problem_or_input_error(spec_path, lambda: build.track_problem(spec))
+    return run_spec(load_spec(spec_path, overrides), str(spec_path), out, argv, echo, quiet)
+
+
+def run_spec(spec: ExperimentSpec, source: str, out: Path | None, argv: list[str], echo: Echo = _noop,
+             quiet: bool = False, command: str = "run") -> tuple[Path, dict[str, Any]]:
+    plan_problem = _problem_or_input_error(source, lambda: build.plan_problem(spec))
+    track_problem = _problem_or_input_error(source, lambda: build.track_problem(spec))
     run = open_run(spec, out, command, argv)
     with run.running(command, argv, spec.seed):
         plan_m = run_plan(spec, plan_problem, run, echo)
@@ -248,3 +260,107 @@ def run_pipeline(spec_path: Path, overrides: list[str], out: Path | None, argv: 
         report.draw(run.path)
     echo(_summary(plan_m, track_m))
     return run.path, {"plan": plan_m, "track": track_m}
+
+
+# ----------------------------------------------------------------------------- sweep / show / plot
+def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: str | None,
+          quiet: bool = False) -> tuple[Path, dict[str, dict[str, Any]]]:
+    """``fishexp sweep``: validate every case, then run the pending ones."""
+    import os
+
+    from fishexp import sweep as sw
+    from fishexp.results import default_run_path
+
+    s = sw.load_sweep(sweep_file)
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers {workers}: must be >= 1")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        raise InputError(f"--scheduler {scheduler}: expected an address like tcp://127.0.0.1:8786")
+    path = Path(out) if out is not None else default_run_path(s.spec.name)
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    with _sweep_bar(quiet, len(s.cases)) as update:
+        rows = sw.run_sweep(s, path, n_workers, scheduler, update)
+    from fishexp import report
+
+    report.draw_sweep(path)
+    return path, rows
+
+
+@contextlib.contextmanager
+def _sweep_bar(quiet: bool, total: int) -> Any:
+    if quiet:
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[detail]}"), TimeRemainingColumn(),
+                  console=Console(stderr=True)) as progress:
+        task = progress.add_task("sweep", total=total, detail="")
+
+        def update(done: int, failed: int, skipped: int, total: int) -> None:
+            progress.update(task, completed=done + failed + skipped,
+                            detail=f"ok {done}, failed {failed}, skipped {skipped}, "
+                                   f"remaining {total - done - failed - skipped}")
+
+        yield update
+
+
+def show(run_dir: Path, sort: str | None = None) -> None:
+    """Print a run's status and metrics, or a sweep's summary table."""
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from fishexp.results import read_csv
+
+    run_dir = Path(run_dir)
+    console = Console()
+    if (run_dir / "summary.csv").is_file():
+        cols = read_csv(run_dir / "summary.csv")
+        names = [c for c in cols if c != "error"]
+        order = list(range(len(cols["case"])))
+        if sort is not None:
+            if sort not in cols:
+                raise InputError(f"--sort {sort}: not a column of {run_dir / 'summary.csv'}")
+            order.sort(key=lambda i: (np.isnan(v) if isinstance(v := cols[sort][i], float) else False, v))
+        table = Table(title=f"sweep {run_dir}")
+        for n in names:
+            table.add_column(n, overflow="fold")
+        for i in order:
+            table.add_row(*(_fmt(cols[n][i]) for n in names))
+        console.print(table)
+        return
+    if not (run_dir / "run.json").is_file():
+        raise InputError(f"{run_dir}: not a run or sweep directory (no run.json or summary.csv)")
+    info = json.loads((run_dir / "run.json").read_text())
+    console.print(f"[bold]{run_dir}[/]: {info.get('status')} ({info.get('command')}, "
+                  f"{info.get('wall_time_s')} s){' - ' + info['error'] if info.get('error') else ''}")
+    metrics_path = run_dir / "metrics.json"
+    if metrics_path.is_file():
+        metrics = json.loads(metrics_path.read_text())
+        table = Table("metric", "value")
+        for section, values in metrics.items():
+            for key, value in values.items():
+                table.add_row(f"{section}.{key}", _fmt(value))
+        console.print(table)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float | np.floating):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def plot(run_dir: Path) -> list[Path]:
+    """Re-draw a run's or a sweep's figures from its files."""
+    from fishexp import report
+
+    run_dir = Path(run_dir)
+    if (run_dir / "sweep.yaml").is_file():
+        return report.draw_sweep(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise InputError(f"{run_dir}: not a run or sweep directory (no config.yaml or sweep.yaml)")
+    return report.draw(run_dir)

@@ -188,3 +188,20 @@ def solve_time_figure(solver: Columns) -> Any:
     ax.set(xlabel="t [s]", ylabel="solve time [ms]", title="NMPC solve time per step")
     ax.grid(alpha=0.3)
     return fig
+
+
+def sweep_figure(metric: str, xlabel: str, series: Mapping[str, tuple[Sequence[Any], Sequence[float]]],
+                 categorical: bool = False) -> Any:
+    """One metric against the first swept key, a line per value of the other keys."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, (x, y) in series.items():
+        xs = range(len(x)) if categorical else x
+        ax.plot(list(xs), y, "o-", label=label or None)
+        if categorical:
+            ax.set_xticks(list(xs), [str(v) for v in x])
+    ax.set(xlabel=xlabel, ylabel=metric, title=metric)
+    ax.grid(alpha=0.3)
+    if any(series):
+        ax.legend(fontsize=8)
+    return fig

@@ -73,3 +73,42 @@ def draw(run_dir: Path) -> list[Path]:
             solver = read_csv(run_dir / "track_solver.csv")
             written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))
     return written
+
+
+#: The metrics a sweep figure shows, when present.
+SWEEP_METRICS = ("plan.ergodic_metric", "plan.objective", "plan.solve_time_s", "track.rmse_position",
+                 "track.rmse_position_late", "track.solve_time_median_s", "track.ergodic_metric")
+
+
+def draw_sweep(sweep_dir: Path) -> list[Path]:
+    """Figures of the main metrics against the swept values, from ``summary.csv``."""
+    import yaml
+
+    sweep_dir = Path(sweep_dir)
+    spec = yaml.safe_load((sweep_dir / "sweep.yaml").read_text())
+    summary = read_csv(sweep_dir / "summary.csv")
+    keys = [*spec.get("grid", {}), *spec.get("zip", {})]
+    if not keys or len(summary.get("case", ())) == 0:
+        return []
+    ok = np.asarray(summary["status"]) == "ok"
+    x_key, rest = keys[0], keys[1:]
+    x_all = summary[x_key]
+    categorical = not np.issubdtype(np.asarray(x_all).dtype, np.number)
+    written = []
+    for metric in SWEEP_METRICS:
+        if metric not in summary:
+            continue
+        y_all = np.asarray(summary[metric], dtype=float)
+        labels = [", ".join(f"{k}={summary[k][i]}" for k in rest) for i in range(len(x_all))]
+        series: dict[str, tuple[list, list]] = {}
+        for label in dict.fromkeys(labels):
+            sel = [i for i in range(len(x_all)) if labels[i] == label and ok[i]]
+            xs = list(dict.fromkeys(x_all[i] for i in sel))
+            if not categorical:
+                xs.sort()
+            # Repeats (several seeds) average into one point.
+            ys = [float(np.nanmean([y_all[i] for i in sel if x_all[i] == x])) for x in xs]
+            series[label] = (xs, ys)
+        fig = plots.sweep_figure(metric, x_key, series, categorical)
+        written.append(plots.save(fig, sweep_dir / "figures" / f"{metric}.png"))
+    return written
