@@ -39,10 +39,19 @@ def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
             "FJ", [z, w], [zn, ca.jacobian(zn, z), ca.jacobian(zn, w)], ["z", "w"], ["zn", "A", "B"]
         )
         alpha, mu, K = ca.SX.sym("alpha", 8), ca.SX.sym("mu", 2), ca.SX.sym("K", 2, 8)
-        # Projection: the LQR feedback pulls the trajectory toward the trial curve alpha.
-        wp = mu + K @ (alpha - z)
+        lim = ca.SX.sym("lim", 8)  # input box lo, hi; rate box lo, hi
+        # Projection: the LQR feedback pulls the trajectory toward the trial curve alpha; the
+        # rate is then saturated so that rates and inputs (p_{i+1} = p_i + dt w_i, exact:
+        # the inputs are integrators) stay inside their boxes. Every projected trajectory is
+        # thus input- and rate-feasible, and the (stiff) barrier never has to act on them.
+        wr = mu + K @ (alpha - z)
+        p = z[6:8]
+        wlo = ca.fmax(lim[4:6], (lim[0:2] - p) / dt)
+        whi = ca.fmin(lim[6:8], (lim[2:4] - p) / dt)
+        wp = ca.fmin(ca.fmax(wr, wlo), whi)
         P = ca.Function(
-            "P", [z, alpha, mu, K], [F(z, wp), wp], ["z", "alpha", "mu", "K"], ["zn", "w"]
+            "P", [z, alpha, mu, K, lim], [F(z, wp), wp], ["z", "alpha", "mu", "K", "lim"],
+            ["zn", "w"],
         )
         _STEP_CACHE[key] = _Step(F, FJ, P)
     return _STEP_CACHE[key]
@@ -73,17 +82,26 @@ class Horizon:
         return np.vstack([z0[None, :], zs])
 
     def project(
-        self, z0: np.ndarray, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray
+        self,
+        z0: np.ndarray,
+        alpha: np.ndarray,
+        mu: np.ndarray,
+        K: np.ndarray,
+        limits: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The projection operator: ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``.
 
         ``alpha`` is the trial state curve (``(N+1, 8)``, the last sample unused), ``mu`` the
-        trial rates (``(N, 2)``), ``K`` the gains (``(N, 2, 8)``). Returns a dynamically feasible
-        ``(z, w)``.
+        trial rates (``(N, 2)``), ``K`` the gains (``(N, 2, 8)``); ``limits`` =
+        ``[p_lo(2), p_hi(2), w_lo(2), w_hi(2)]`` saturates the rates (default: none). Returns a
+        dynamically feasible ``(z, w)``.
         """
         n = self.n
+        if limits is None:
+            limits = np.array([-np.inf] * 2 + [np.inf] * 2 + [-np.inf] * 2 + [np.inf] * 2)
         Kall = K.transpose(1, 0, 2).reshape(2, 8 * n)
-        zs, ws = self._proj(z0, alpha[:-1].T, mu.T, Kall)
+        lim = np.repeat(np.asarray(limits, float)[:, None], n, axis=1)
+        zs, ws = self._proj(z0, alpha[:-1].T, mu.T, Kall, lim)
         return np.vstack([z0[None, :], np.asarray(zs).T]), np.asarray(ws).T
 
 

@@ -89,10 +89,10 @@ class PlanProblem:
     z0: np.ndarray
     horizon: float = 5.0
     dt: float = 0.1
-    substeps: int = 4
+    substeps: int = 8
     ergodic_weight: float = 20.0
     control_weight: np.ndarray = field(default_factory=lambda: 0.01 * np.eye(2))
-    barrier_weight: float = 1.0e6
+    barrier_weight: float = 1.0e4
     domain_barrier: bool = True
     max_iterations: int = 100
     tolerance: float = 1.0e-7

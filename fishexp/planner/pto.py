@@ -33,6 +33,7 @@ from fishexp.planner.problem import (
     PlanningError,
     PlanProblem,
     PlanResult,
+    _bounds,
     check_finite,
     derivatives,
     objective_parts,
@@ -40,6 +41,8 @@ from fishexp.planner.problem import (
 
 Callback = Callable[[dict[str, float]], None]
 
+USE_CAP = False  # fraction-to-boundary cap of the first trial step (off: LM does it)
+SATURATE = False  # saturate rates in the projection (experimental: defeats the line search)
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -320,6 +323,9 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
     lm_shape_z[6:8] = (problem.box.hi - problem.box.lo) ** -2.0
     lm_shape_w = (problem.box.rate_hi - problem.box.rate_lo) ** -2.0
     lm = LM_INITIAL
+    bnd = _bounds(problem)
+    ni = 2 if problem.domain_barrier else 0  # input entries follow X, Y in the barrier bounds
+    limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
 
     z, w = initial_guess(problem, hz)
     check_finite("pto initial guess", z, w)
@@ -358,9 +364,11 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
                 f"pto: not a descent direction (DJ.zeta = {dder:.3g}) at iteration {it}",
                 result(False, "not a descent direction"),
             )
-        gamma, accepted = max_step(problem, z, w, dz, dw), None
+        gamma, accepted = (max_step(problem, z, w, dz, dw) if USE_CAP else 1.0), None
         for _ in range(MAX_BACKTRACKS):
-            zt, wt = hz.project(problem.z0, z + gamma * dz, w + gamma * dw, K)
+            zt, wt = hz.project(
+                problem.z0, z + gamma * dz, w + gamma * dw, K, limits if SATURATE else None
+            )
             if np.all(np.isfinite(zt)) and np.all(np.isfinite(wt)):
                 pt = objective_parts(problem, zt, wt)
                 if np.isfinite(pt.objective) and (

@@ -1,0 +1,163 @@
+"""Specification tests of the planners (SPEC §4, §7): small problems (K = 8, N = 20-30)."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from fishexp.constraints import InputBox
+from fishexp.ergodic import ErgodicBasis, GaussianPDF
+from fishexp.model import FishModel
+from fishexp.planner import PlanningError, PlanProblem, PlanResult, plan_metrics, solve
+from fishexp.planner.dynamics import horizon
+from fishexp.planner.problem import objective_parts
+
+SIZE = (6.0, 2.0)
+
+
+def paper_like(
+    mean: tuple[float, float] = (3.0, 1.0),
+    start: tuple[float, float, float] = (2.4, 0.7, 0.3),
+    **kw: object,
+) -> PlanProblem:
+    """The paper's setting shrunk: paper_literal, u inputs, T = 2.5 s, dt = 0.1, K = 8."""
+    basis = ErgodicBasis(SIZE, 8)
+    phi = GaussianPDF(mean, ((0.15, 0.0), (0.0, 0.09))).coefficients(basis)
+    z0 = np.array([0.3, 0.0, 0.0, *start, 0.005, 0.0])
+    args: dict[str, object] = dict(
+        model=FishModel(preset="paper_literal"), inputs="u", box=InputBox.u(), basis=basis,
+        phi=phi, z0=z0, horizon=2.5, dt=0.1, substeps=8, ergodic_weight=20.0,
+        control_weight=0.01 * np.eye(2), max_iterations=15,
+    )
+    args.update(kw)
+    return PlanProblem(**args)  # type: ignore[arg-type]
+
+
+def reintegration_error(problem: PlanProblem, result: PlanResult) -> float:
+    """Largest position gap between z_{i+1} and an accurate re-integration from z_i with w_i."""
+
+    def f(_t: float, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return problem.model.augmented_rhs(z, w, problem.inputs)
+
+    err = 0.0
+    for i in range(problem.n_intervals):
+        sol = solve_ivp(f, (0.0, problem.dt), result.z[i], args=(result.w[i],), method="DOP853",
+                        rtol=1e-10, atol=1e-12)
+        err = max(err, float(np.hypot(*(sol.y[3:5, -1] - result.z[i + 1, 3:5]))))
+    return err
+
+
+@pytest.mark.parametrize("descent", ["newton", "riccati"])
+def test_pto_objective_decreases_monotonically(descent: str) -> None:
+    p = paper_like(descent=descent, max_iterations=10)
+    r = solve(p, "pto")
+    J = [h["objective"] for h in r.history]
+    assert len(J) >= 2 and J[-1] < J[0]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(J))
+    assert [h["iteration"] for h in r.history] == list(range(len(J)))
+    assert {"objective", "ergodic_metric", "control_effort", "step", "dir_derivative"} <= set(
+        r.history[-1]
+    )
+    # The reported terms add up (objective = q E + control_effort + barrier).
+    assert r.objective == pytest.approx(
+        p.ergodic_weight * r.ergodic_metric + r.control_effort + r.barrier, rel=1e-12
+    )
+
+
+def test_pto_plan_is_a_true_trajectory() -> None:
+    p = paper_like(max_iterations=8)
+    r = solve(p, "pto")
+    assert r.z.shape == (p.n_intervals + 1, 8) and r.w.shape == (p.n_intervals, 2)
+    np.testing.assert_allclose(r.z[0], p.z0)
+    assert reintegration_error(p, r) < 5e-4
+
+
+def test_projection_returns_dynamically_feasible_trajectory() -> None:
+    """Projection of an arbitrary (infeasible) curve lands on the dynamics."""
+    p = paper_like()
+    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
+    w = np.zeros((p.n_intervals, 2))
+    z = hz.rollout(p.z0, w)
+    rng = np.random.default_rng(0)
+    alpha = z + 0.01 * rng.standard_normal(z.shape) * np.array([1, 1, 1, 1, 1, 1, 0.01, 1e-5])
+    A, B = hz.linearize(z, w)
+    from fishexp.planner.pto import lqr_gains, projection_weights
+
+    q, rr = projection_weights(p)
+    K = lqr_gains(A, B, p.dt * np.diag(q), p.dt * np.diag(rr))
+    zp, wp = hz.project(p.z0, alpha, w + 0.01, K)
+    res = PlanResult(p.t, zp, wp, [], False, "", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "test")
+    assert reintegration_error(p, res) < 5e-4
+
+
+def test_bounds_and_domain_kept_with_pdf_near_a_wall() -> None:
+    # Target hugging the bottom wall: without the barrier the plan walks out of the domain.
+    p = paper_like(mean=(3.0, 0.15), start=(2.5, 0.4, -0.3), max_iterations=15)
+    r = solve(p, "pto")
+    m = plan_metrics(p, r)
+    assert m["max_input_violation"] == 0.0
+    assert m["max_rate_violation"] == 0.0
+    assert m["max_domain_violation"] == 0.0
+
+
+def test_newton_beats_riccati_at_the_same_budget() -> None:
+    newton = solve(paper_like(descent="newton", max_iterations=12), "pto")
+    riccati = solve(paper_like(descent="riccati", max_iterations=12), "pto")
+    assert newton.objective < riccati.objective
+
+
+def test_direct_satisfies_hard_bounds() -> None:
+    p = paper_like(horizon=2.0, max_iterations=300)
+    r = solve(p, "direct")
+    m = plan_metrics(p, r)
+    assert m["max_input_violation"] <= 1e-7
+    assert m["max_rate_violation"] <= 1e-7
+    assert m["max_domain_violation"] <= 1e-7
+    assert r.objective < r.history[0]["objective"]
+    assert reintegration_error(p, r) < 5e-4
+    assert r.build_time_s >= 0.0 and r.method == "direct"
+
+
+def test_plan_metrics_violations() -> None:
+    p = paper_like()
+    n = p.n_intervals
+    z = np.tile(p.z0, (n + 1, 1))
+    w = np.zeros((n, 2))
+    parts = objective_parts(p, z, w)
+    res = PlanResult(p.t, z, w, [{}], True, "", 0.1, 0.2, parts.objective,
+                     parts.ergodic_metric, parts.control_effort, parts.barrier, "test")
+    m = plan_metrics(p, res)
+    keys = {"ergodic_metric", "objective", "control_effort", "barrier", "iterations", "converged",
+            "solve_time_s", "build_time_s", "max_input_violation", "max_rate_violation",
+            "max_domain_violation"}
+    assert keys <= set(m)
+    assert m["max_input_violation"] == m["max_rate_violation"] == m["max_domain_violation"] == 0
+    z2, w2 = z.copy(), w.copy()
+    z2[3, 7] = p.box.hi[1] + 1e-4
+    z2[5, 4] = -0.2
+    w2[2, 0] = p.box.rate_hi[0] + 0.5
+    m2 = plan_metrics(p, replace(res, z=z2, w=w2))
+    assert m2["max_input_violation"] == pytest.approx(1e-4)
+    assert m2["max_domain_violation"] == pytest.approx(0.2)
+    assert m2["max_rate_violation"] == pytest.approx(0.5)
+    # And the barrier sees them.
+    assert objective_parts(p, z2, w2).barrier > parts.barrier
+
+
+def test_planning_error_on_nan() -> None:
+    z0 = np.array([np.nan, 0.0, 0.0, 2.4, 0.7, 0.3, 0.005, 0.0])
+    with pytest.raises(PlanningError, match="non-finite"):
+        solve(paper_like(z0=z0), "pto")
+
+
+def test_invalid_problems_are_rejected() -> None:
+    with pytest.raises(ValueError, match="outside the box"):
+        paper_like(z0=np.array([0.3, 0, 0, 2.4, 0.7, 0.3, 0.8, 0.0]))
+    with pytest.raises(ValueError, match="multiple"):
+        paper_like(horizon=2.55)
+    with pytest.raises(ValueError, match="method"):
+        solve(paper_like(), "bogus")  # type: ignore[arg-type]
