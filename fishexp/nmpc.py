@@ -334,6 +334,12 @@ class _Transcription:
         self.lbw, self.ubw = lbw, ubw
 
 
+#: ipopt options of a primal-dual warm start (only used when multipliers are passed).
+IPOPT_WARM_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9,
+}
+
 _SOLVER_CACHE: dict[tuple[Any, ...], Any] = {}
 
 
@@ -381,6 +387,13 @@ class _NlpBackend(_Backend):
                 "equality": tr.equality,
                 "fatrop": {"tol": 1e-6, "print_level": 0, "max_iter": problem.max_iterations},
             }
+        # ipopt also gets a primal-dual warm-started twin: with the shifted multipliers and a
+        # small initial barrier parameter it needs ~40% fewer iterations (9 vs 15 per step
+        # measured on both presets). A cold solve (first step, no multipliers) keeps the
+        # default barrier start, which is the robust choice from a poor guess.
+        warm_opts = None
+        if plugin == "ipopt":
+            warm_opts = {**opts, "ipopt": {**opts["ipopt"], **IPOPT_WARM_OPTIONS}}
         if problem.jit:
             key = hash_key(problem.solver_key(), _casadi_version())
             lib, self.compile_time_s = compiled_library(
@@ -388,10 +401,15 @@ class _NlpBackend(_Backend):
                 # The MX NLP (not expanded): the shooting function appears once in the code.
                 lambda path: _gen_deps(ca.nlpsol("proto", plugin, nlp, opts), path),
             )
-            self.solver = ca.nlpsol("nmpc", plugin, str(lib), opts)
+            source: Any = str(lib)
         else:
             # Without compilation, the expanded SX graph evaluates ~2x faster in CasADi's VM.
-            self.solver = ca.nlpsol("nmpc", plugin, nlp, {**opts, "expand": True})
+            source = nlp
+            opts = {**opts, "expand": True}
+            warm_opts = None if warm_opts is None else {**warm_opts, "expand": True}
+        self.solver = ca.nlpsol("nmpc", plugin, source, opts)
+        self.warm_solver = self.solver if warm_opts is None else ca.nlpsol(
+            "nmpc_warm", plugin, source, warm_opts)
         self.plugin = plugin
         self.build_time_s = time.perf_counter() - t0
 
@@ -401,10 +419,12 @@ class _NlpBackend(_Backend):
     ) -> tuple[np.ndarray, dict[str, np.ndarray], bool, str, int, float]:
         tr = self.tr
         args: dict[str, Any] = {"x0": w0, "p": P, "lbx": lbw, "ubx": ubw, "lbg": tr.lbg, "ubg": tr.ubg}
+        solver = self.solver
         if lam is not None:
             args["lam_x0"], args["lam_g0"] = lam["lam_x"], lam["lam_g"]
-        sol = self.solver(**args)
-        st = self.solver.stats()
+            solver = self.warm_solver
+        sol = solver(**args)
+        st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         lam_out = {"lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         status = str(st.get("return_status", st.get("unified_return_status", "")))
