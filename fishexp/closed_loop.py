@@ -227,7 +227,8 @@ def track_metrics(
 
     ``settle_time``: the first time after which the position error stays below
     :data:`SETTLE_THRESHOLD_M` until the end (``0.0`` if always below, ``None`` if never).
-    ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) and ``phi`` are given.
+    ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) is given, with ``phi``
+    the PDF coefficients ``phi_k`` it expects; otherwise it is ``None``.
     Violations and effort are measured on the applied (written) inputs.
     """
     t = result.t
@@ -264,6 +265,8 @@ def track_metrics(
         "control_effort": effort,
         "ergodic_metric": None,
     }
-    if basis is not None and phi is not None:
+    if basis is not None:
+        if phi is None:
+            raise ValueError("track_metrics: the ergodic metric needs phi (the PDF coefficients)")
         metrics["ergodic_metric"] = float(basis.metric(result.x[:, 3], result.x[:, 4], phi, dt[0]))
     return metrics

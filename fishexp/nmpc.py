@@ -183,13 +183,18 @@ class TrackProblem:
         """Plant steps per control period."""
         return round(self.sample_time / self.sim_dt)
 
-    def solver_key(self) -> tuple[Any, ...]:
-        """Everything the compiled solver depends on (not the plant, noise, duration, ...)."""
+    def formulation_key(self) -> tuple[Any, ...]:
+        """Everything the generated code depends on: the key of the on-disk JIT cache."""
         return (
             FORMULATION_VERSION, self.controller, self.inputs, self.box, float(self.sample_time),
             self.horizon_steps, self.control_horizon_steps, self.substeps, self.Q, self.R,
-            self.solver, self.max_iterations, self.rti_initial_iterations,
+            self.solver,
         )
+
+    def solver_key(self) -> tuple[Any, ...]:
+        """Everything the built solver depends on (not the plant, noise, duration, ...): the key
+        of the in-process solver cache."""
+        return (*self.formulation_key(), self.max_iterations, self.rti_initial_iterations)
 
 
 @dataclass(frozen=True, eq=False)
@@ -395,7 +400,7 @@ class _NlpBackend(_Backend):
         if plugin == "ipopt":
             warm_opts = {**opts, "ipopt": {**opts["ipopt"], **IPOPT_WARM_OPTIONS}}
         if problem.jit:
-            key = hash_key(problem.solver_key(), _casadi_version())
+            key = hash_key(problem.formulation_key(), _casadi_version())
             lib, self.compile_time_s = compiled_library(
                 _cache_root(problem), key, "nmpc_nlp",
                 # The MX NLP (not expanded): the shooting function appears once in the code.
@@ -465,7 +470,7 @@ class _RtiBackend(_Backend):
             "rti_qp", [tr.w, tr.P], [H, grad, A, tr.g, tr.f], ["w", "P"], ["H", "g", "A", "gval", "f"]
         )
         if problem.jit:
-            key = hash_key(problem.solver_key(), _casadi_version())
+            key = hash_key(problem.formulation_key(), _casadi_version())
             lib, self.compile_time_s = compiled_library(
                 _cache_root(problem), key, "rti_qp", lambda path: _gen_function(qp_data, path)
             )
