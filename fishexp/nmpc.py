@@ -26,6 +26,8 @@ the shared library afterwards (see :mod:`fishexp.jitcache`).
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -277,11 +279,6 @@ class _Layout:
         s = k * (NZ + NP) + NZ
         return slice(s, s + NP)
 
-    def z_index(self) -> np.ndarray:
-        return np.concatenate([np.arange(self.z(k).start, self.z(k).stop) for k in range(self.n + 1)])
-
-    def u_index(self) -> np.ndarray:
-        return np.concatenate([np.arange(self.u(k).start, self.u(k).stop) for k in range(self.n)])
 
 
 def _weight_root(m: tuple[tuple[float, ...], ...]) -> np.ndarray:
@@ -437,16 +434,22 @@ class _NlpBackend(_Backend):
         return w, lam_out, ok, status, int(st.get("iter_count", -1)), float(sol["f"])
 
 
-def _gen_deps(solver: Any, path: Path) -> None:
-    """Write the C code of an nlpsol's oracle functions to ``path``."""
-    import os
+_CHDIR_LOCK = threading.Lock()
 
-    cwd = os.getcwd()
-    os.chdir(path.parent)  # generate_dependencies writes relative to the working directory
-    try:
-        solver.generate_dependencies(path.name)
-    finally:
-        os.chdir(cwd)
+
+def _gen_deps(solver: Any, path: Path) -> None:
+    """Write the C code of an nlpsol's oracle functions (whatever its plugin needs) to ``path``.
+
+    ``generate_dependencies`` only accepts a bare file name and writes it to the working
+    directory, hence the (locked) ``chdir``.
+    """
+    with _CHDIR_LOCK:
+        cwd = os.getcwd()
+        os.chdir(path.parent)
+        try:
+            solver.generate_dependencies(path.name)
+        finally:
+            os.chdir(cwd)
 
 
 class _RtiBackend(_Backend):
@@ -515,14 +518,7 @@ def _gen_function(fun: Any, path: Path) -> None:
 
     cg = ca.CodeGenerator(path.name, {"with_header": False})
     cg.add(fun)
-    import os
-
-    cwd = os.getcwd()
-    os.chdir(path.parent)
-    try:
-        cg.generate()
-    finally:
-        os.chdir(cwd)
+    cg.generate(str(path.parent) + os.sep)
 
 
 def build_backend(problem: TrackProblem) -> _Backend:
@@ -537,8 +533,10 @@ def build_backend(problem: TrackProblem) -> _Backend:
 class NMPC:
     """The receding-horizon controller: one :meth:`step` per control period.
 
-    It keeps the previous solution, shifts it by one stage for the next warm start (primal, and
-    the multipliers for ipopt/fatrop) and falls back to it when a solve fails.
+    It keeps the previous solution, shifts it by one stage for the next warm start and falls back
+    to it when a solve fails. The warm start is primal for all solvers; the shifted multipliers
+    are passed too, which ipopt uses (primal-dual warm start, see :data:`IPOPT_WARM_OPTIONS`) and
+    fatrop ignores in casadi 3.8 (measured: identical iteration counts with and without).
 
     Parameters
     ----------
