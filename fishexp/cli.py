@@ -180,8 +180,11 @@ def show(
     _guard(lambda: commands.show(run_dir, sort))
 
 
+RunDirArg = Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)]
+
+
 @app.command()
-def plot(run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)]) -> None:
+def plot(run_dir: RunDirArg) -> None:
     """Re-draw the figures of a run or sweep from its CSV files."""
     from fishexp import commands
 

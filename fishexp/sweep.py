@@ -123,8 +123,10 @@ def load_sweep(path: Path | str) -> Sweep:
         for err in exc.errors(include_url=False):
             loc = [str(p) for p in err["loc"]]
             loc = ["zip" if p == "zip_" else p for p in loc]
-            line = next((lines[tuple(loc[:n])] for n in range(len(loc), 0, -1) if tuple(loc[:n]) in lines), 1)
-            msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+            line = next((lines[tuple(loc[:n])] for n in range(len(loc), 0, -1)
+                         if tuple(loc[:n]) in lines), 1)
+            msg = err["msg"].removeprefix("Value error, ")
+            msg = "unknown key" if err["type"] == "extra_forbidden" else msg
             problems.append(f"{path}:{line}: {'.'.join(loc)}: {msg}")
         raise InputError(problems) from None
     base_path = (path.parent / spec.base).resolve()
@@ -136,7 +138,8 @@ def load_sweep(path: Path | str) -> Sweep:
     combos = [g + z for g in grid_product for z in zipped]
     base_seed = base.get("seed", 0)
     if spec.repeats > 1:
-        children = np.random.SeedSequence(int(base_seed) if isinstance(base_seed, int) else 0).spawn(spec.repeats)
+        entropy = int(base_seed) if isinstance(base_seed, int) else 0
+        children = np.random.SeedSequence(entropy).spawn(spec.repeats)
         seeds: list[int | None] = [int(c.generate_state(1)[0]) for c in children]
     else:
         seeds = [None]
@@ -162,7 +165,8 @@ def load_sweep(path: Path | str) -> Sweep:
                     if section is not None:
                         line = lines.get((section, bad_key), 1)
                         message = problem.split(": ", 2)[2]
-                        problems.append(f"{path}:{line}: {section}.{bad_key}: case {index} ({where}): {message}")
+                        problems.append(
+                            f"{path}:{line}: {section}.{bad_key}: case {index} ({where}): {message}")
                     else:
                         problems.append(f"{path}: case {index} ({where}): {problem}")
                 continue
@@ -190,7 +194,7 @@ def run_case(config: dict[str, Any], command: str, case_dir: str) -> dict[str, A
         else:
             _, metrics = commands.run_spec(spec, case_dir, Path(case_dir), argv, quiet=True, command=command)
         return {"status": "ok", "metrics": metrics, "error": None, "wall_time_s": time.perf_counter() - t0}
-    except BaseException as exc:  # noqa: BLE001 - a failed case is data, the sweep goes on
+    except BaseException as exc:
         error = "; ".join(exc.problems) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
         return {"status": "failed", "metrics": {}, "error": error, "wall_time_s": time.perf_counter() - t0}
 
@@ -372,7 +376,7 @@ def run_sweep(
 def _future_result(future: Any) -> dict[str, Any]:
     try:
         return future.result()
-    except BaseException as exc:  # noqa: BLE001 - a dead worker fails its case, not the sweep
+    except BaseException as exc:
         return {"status": "failed", "metrics": {}, "error": f"worker failed: {type(exc).__name__}: {exc}"}
 
 

@@ -1,0 +1,5 @@
+"""``python -m fishexp``: the command line."""
+
+from fishexp.cli import app
+
+app()

@@ -1,0 +1,187 @@
+"""Sweeps: cases validated up front, resumable after kill -9, same answers on a Dask cluster."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fishexp.cli import app
+from fishexp.errors import InputError
+from fishexp.results import read_csv
+from fishexp.sweep import load_sweep
+
+REPO = Path(__file__).resolve().parents[1]
+FISHEXP = [sys.executable, "-m", "fishexp"]
+runner = CliRunner()
+
+#: Results that do not depend on timing: identical wherever a case runs.
+DETERMINISTIC = ("plan.ergodic_metric", "plan.objective", "track.rmse_position", "track.ergodic_metric")
+
+
+def smoke_sweep(tmp_path: Path, grid: str | None = None, name: str = "sw") -> Path:
+    path = tmp_path / f"{name}.yaml"
+    grid = grid or "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
+    path.write_text(f"name: {name}\nbase: {REPO / 'experiments' / 'smoke.yaml'}\ncommand: run\n"
+                    f"grid:\n{grid}")
+    return path
+
+
+def test_cases_are_the_cartesian_product_with_stable_hashes(tmp_path: Path) -> None:
+    sweep = load_sweep(smoke_sweep(tmp_path))
+    assert len(sweep.cases) == 4
+    assert len({c.key for c in sweep.cases}) == 4
+    assert {tuple(c.overrides.values()) for c in sweep.cases} == {(10.0, 0.9), (10.0, 2.0), (20.0, 0.9),
+                                                                  (20.0, 2.0)}
+    assert [c.key for c in load_sweep(smoke_sweep(tmp_path)).cases] == [c.key for c in sweep.cases]
+
+
+def test_zip_and_repeats_spawn_distinct_seeds(tmp_path: Path) -> None:
+    path = tmp_path / "z.yaml"
+    path.write_text(f"base: {REPO / 'experiments' / 'smoke.yaml'}\nzip:\n  plan.ergodic_weight: [1, 2, 3]\n"
+                    "  plan.control_weight: [0.1, 0.2, 0.3]\nrepeats: 2\n")
+    sweep = load_sweep(path)
+    assert len(sweep.cases) == 6
+    assert len({c.overrides["seed"] for c in sweep.cases}) == 2
+
+
+def test_an_invalid_grid_value_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    path = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, -1.0]\n")
+    with pytest.raises(InputError) as info:
+        load_sweep(path)
+    (problem,) = info.value.problems
+    assert problem.startswith(f"{path}:5: grid.plan.ergodic_weight: case 1")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(path), "--out", str(out)])
+    assert result.exit_code == 2 and "case 1" in result.stderr
+    assert not out.exists()
+
+
+def test_unknown_key_in_grid_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"plan\.bogus: case 0"):
+        load_sweep(smoke_sweep(tmp_path, "  plan.bogus: [1]\n"))
+
+
+def test_unequal_zip_lengths(tmp_path: Path) -> None:
+    path = tmp_path / "z.yaml"
+    path.write_text("base: smoke.yaml\nzip:\n  plan.dt: [0.1]\n  plan.horizon: [1, 2]\n")
+    with pytest.raises(InputError, match="equal lengths"):
+        load_sweep(path)
+
+
+def _wait_for_ok_case(out: Path, timeout: float = 120.0) -> Path:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        for run_json in (out / "cases").glob("*/run.json"):
+            try:
+                if json.loads(run_json.read_text())["status"] == "ok":
+                    return run_json.parent
+            except (ValueError, OSError):
+                pass
+        time.sleep(0.2)
+    raise TimeoutError("no case finished")
+
+
+def test_kill_9_then_resume_completes_without_touching_finished_cases(tmp_path: Path) -> None:
+    sweep = smoke_sweep(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*FISHEXP, "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        finished = _wait_for_ok_case(out)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in finished.rglob("*") if p.is_file()}
+    # Nothing is marked ok that is not complete.
+    for run_json in (out / "cases").glob("*/run.json"):
+        if json.loads(run_json.read_text())["status"] == "ok":
+            assert (run_json.parent / "track.csv").is_file() and (run_json.parent / "metrics.json").is_file()
+    result = subprocess.run([*FISHEXP, "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    after = {p.name: p.stat().st_mtime_ns for p in finished.rglob("*") if p.is_file()}
+    assert after == before
+    summary = read_csv(out / "summary.csv")
+    assert list(summary["status"]) == ["ok"] * 4
+    assert "plan.ergodic_metric" in summary and "track.rmse_position" in summary
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _dask_cli(name: str) -> list[str]:
+    exe = Path(sys.executable).with_name("dask")
+    return [str(exe), name] if exe.exists() else [sys.executable, "-m", "distributed.cli.dask_" + name]
+
+
+def test_same_metrics_on_a_dask_cluster_as_locally(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    sweep = smoke_sweep(tmp_path)
+    local = tmp_path / "local"
+    local_run = runner.invoke(app, ["sweep", str(sweep), "--workers", "1", "--out", str(local), "-q"])
+    assert local_run.exit_code == 0
+
+    port = _free_port()
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    scheduler = subprocess.Popen([*_dask_cli("scheduler"), "--host", "127.0.0.1", "--port", str(port),
+                                  "--no-dashboard"], env=env, start_new_session=True,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([*_dask_cli("worker"), f"tcp://127.0.0.1:{port}", "--nworkers", "2",
+                               "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
+                               "--local-directory", str(tmp_path / "dask")], env=env, start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        from dask.distributed import Client
+
+        with Client(f"tcp://127.0.0.1:{port}", timeout="60s") as client:
+            client.wait_for_workers(2, timeout=60)
+        remote = tmp_path / "remote"
+        result = subprocess.run([*FISHEXP, "sweep", str(sweep), "--scheduler", f"tcp://127.0.0.1:{port}",
+                                 "--out", str(remote), "-q"], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+    finally:
+        for proc in (worker, scheduler):
+            os.killpg(proc.pid, signal.SIGTERM)
+        for proc in (worker, scheduler):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+    a, b = read_csv(local / "summary.csv"), read_csv(remote / "summary.csv")
+    assert list(a["case"]) == list(b["case"]) and list(b["status"]) == ["ok"] * 4
+    for key in DETERMINISTIC:
+        assert list(a[key]) == pytest.approx(list(b[key]), rel=1e-9), key
+
+
+def test_scheduler_address_must_look_like_one(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["sweep", str(smoke_sweep(tmp_path)), "--scheduler", "localhost",
+                                 "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "tcp://" in result.stderr
+
+
+def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
+    sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n")
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["sweep", str(sweep), "--workers", "1", "--out", str(out), "-q"]).exit_code == 0
+    shown = runner.invoke(app, ["show", str(out), "--sort", "plan.ergodic_metric"])
+    assert shown.exit_code == 0 and "plan.ergodic_weight" in shown.output
+    plotted = runner.invoke(app, ["plot", str(out)])
+    assert plotted.exit_code == 0 and (out / "figures" / "plan.ergodic_metric.png").is_file()
+    case = next((out / "cases").iterdir())
+    (case / "figures" / "tracking.png").unlink()
+    assert runner.invoke(app, ["plot", str(case)]).exit_code == 0
+    assert (case / "figures" / "tracking.png").is_file()
+    assert "track.rmse_position" in runner.invoke(app, ["show", str(case)]).output
+    assert runner.invoke(app, ["show", str(tmp_path)]).exit_code == 2
