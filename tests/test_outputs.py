@@ -71,8 +71,10 @@ def gaussian_phi(spec, K: int) -> np.ndarray:
     inv = np.linalg.inv(np.array(spec.pdf.cov))
     d = np.stack([gx - mean[0], gy - mean[1]], -1)
     dens = np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, inv, d))
-    wx = np.full(x.size, x[1] - x[0]); wx[[0, -1]] /= 2
-    wy = np.full(y.size, y[1] - y[0]); wy[[0, -1]] /= 2
+    wx = np.full(x.size, x[1] - x[0])
+    wx[[0, -1]] /= 2
+    wy = np.full(y.size, y[1] - y[0])
+    wy[[0, -1]] /= 2
     W = np.outer(wx, wy)
     dens /= np.sum(dens * W)
     phi = np.zeros((K + 1, K + 1))
@@ -86,7 +88,8 @@ def gaussian_phi(spec, K: int) -> np.ndarray:
 
 def ergodic_metric(X: np.ndarray, Y: np.ndarray, phi: np.ndarray, L1: float, L2: float) -> float:
     K = phi.shape[0] - 1
-    w = np.ones(X.size); w[[0, -1]] = 0.5
+    w = np.ones(X.size)
+    w[[0, -1]] = 0.5
     w /= w.sum()
     E = 0.0
     for k1 in range(K + 1):
@@ -148,7 +151,7 @@ def test_plan_csv_is_a_true_trajectory(run_dir) -> None:
         w = np.array([plan["w1"][i], plan["w2"][i]])
 
         def f(t, z, w=w):
-            a0, aa = (z[6], z[7]) if inputs == "alpha" else (None, None)
+            a0 = z[6] if inputs == "alpha" else None
             u1, u2 = eq23(z[6], z[7]) if inputs == "alpha" else (z[6], z[7])
             return np.concatenate([spec_rhs(z[:6], a0 or 0.0, u1, u2, spec, simplified=True), w])
 
@@ -186,14 +189,14 @@ def test_track_csv_is_a_true_plant_trajectory(run_dir) -> None:
     for i in range(0, n - 1, max(1, (n - 1) // 150)):  # a spread of rows keeps the test quick
         x0 = np.array([tr[k][i] for k in ("vx", "vy", "omega", "X", "Y", "psi")])
         a0, u1, u2 = tr["alpha0"][i], tr["u1"][i], tr["u2"][i]
-        sol = solve_ivp(lambda t, x: spec_rhs(x, a0, u1, u2, spec, simplified=False),
+        sol = solve_ivp(lambda t, x, a0=a0, u1=u1, u2=u2: spec_rhs(x, a0, u1, u2, spec, simplified=False),
                         (tr["t"][i], tr["t"][i + 1]), x0, method="DOP853", rtol=1e-10, atol=1e-12)
         worst = max(worst, math.hypot(sol.y[3, -1] - tr["X"][i + 1], sol.y[4, -1] - tr["Y"][i + 1]))
     assert worst < 5e-4
 
 
 def test_track_metrics_recomputed_from_track_csv(run_dir) -> None:
-    out, spec = run_dir
+    out, _ = run_dir
     tr = read_csv(out / "track.csv")
     m = json.loads((out / "metrics.json").read_text())["track"]
     e = np.hypot(tr["X"] - tr["X_ref"], tr["Y"] - tr["Y_ref"])
@@ -217,7 +220,8 @@ def test_applied_inputs_inside_box_and_rate_limits(run_dir) -> None:
         lo, hi = np.array([c.u1[0], c.u2[0]]), np.array([c.u1[1], c.u2[1]])
         rlo, rhi = np.array([c.du1[0], c.du2[0]]), np.array([c.du1[1], c.du2[1]])
     else:
-        lo, hi = np.radians([c.alpha0_deg[0], c.alpha_a_deg[0]]), np.radians([c.alpha0_deg[1], c.alpha_a_deg[1]])
+        lo = np.radians([c.alpha0_deg[0], c.alpha_a_deg[0]])
+        hi = np.radians([c.alpha0_deg[1], c.alpha_a_deg[1]])
         rlo, rhi = -c.rate * np.ones(2), c.rate * np.ones(2)
     tol = 1e-9
     assert np.all(held >= lo - tol) and np.all(held <= hi + tol)
