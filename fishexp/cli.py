@@ -173,11 +173,12 @@ def sweep(
 def show(
     run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)],
     sort: Annotated[str | None, typer.Option(help="Sort a sweep's cases by this metric.")] = None,
+    all_columns: Annotated[bool, typer.Option("--all", help="Every metric column of a sweep.")] = False,
 ) -> None:
-    """Summary of a run (status and metrics) or of a sweep (one row per case)."""
+    """Summary of a run (status and metrics) or of a sweep (one row per case, main metrics)."""
     from fishexp import commands
 
-    _guard(lambda: commands.show(run_dir, sort))
+    _guard(lambda: commands.show(run_dir, sort, all_columns))
 
 
 RunDirArg = Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)]

@@ -307,9 +307,10 @@ def _sweep_bar(quiet: bool, total: int) -> Any:
         yield update
 
 
-def show(run_dir: Path, sort: str | None = None) -> None:
+def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> None:
     """Print a run's status and metrics, or a sweep's summary table."""
     import json
+    import sys
 
     from rich.console import Console
     from rich.table import Table
@@ -317,10 +318,22 @@ def show(run_dir: Path, sort: str | None = None) -> None:
     from fishexp.results import read_csv
 
     run_dir = Path(run_dir)
-    console = Console()
+    # Piped output (files, grep, tests) gets wide lines rather than folded headers.
+    console = Console() if sys.stdout.isatty() else Console(width=250)
     if (run_dir / "summary.csv").is_file():
+        import yaml
+
+        from fishexp.report import SWEEP_METRICS
+
         cols = read_csv(run_dir / "summary.csv")
-        names = [c for c in cols if c != "error"]
+        marker = run_dir / "sweep.yaml"
+        sweep_spec = yaml.safe_load(marker.read_text()) if marker.is_file() else {}
+        swept = [*sweep_spec.get("grid", {}), *sweep_spec.get("zip", {})]
+        if all_columns:
+            names = [c for c in cols if c != "error"]
+        else:
+            wanted = ["case", *swept, "seed", "status", *SWEEP_METRICS, *([sort] if sort else [])]
+            names = [c for c in dict.fromkeys(wanted) if c in cols]
         order = list(range(len(cols["case"])))
         if sort is not None:
             if sort not in cols:

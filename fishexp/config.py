@@ -586,8 +586,10 @@ def _format_errors(
             msg = msg[tagged.end():]
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
-        elif err["type"] == "union_tag_invalid":
+        elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
             msg = "pdf kind must be one of gaussian, mixture, uniform, grid"
+            if isinstance(node, Mapping) and "kind" in node:
+                path.append("kind")
         keypath = ".".join(path) or "(top level)"
         origin = next((p for p in overridden if tuple(path[: len(p)]) == p), None)
         if origin is not None:

@@ -52,6 +52,8 @@ def test_paper_literal_defaults_to_u_inputs() -> None:
 
 def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
     for f in experiments.glob("*.yaml"):
+        if f.name.startswith("sweep-"):
+            continue
         spec = load_spec(f)
         again = load_spec(write(tmp_path, dump_spec(spec), f"{f.stem}-resolved.yaml"))
         assert again == spec
@@ -75,7 +77,7 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("model:\n  preset: literal\n", 2, "model.preset", "paper_literal"),
         ("plan:\n  initial_state:\n    X: 9\n", 3, "plan.initial_state.X", "outside the domain"),
         ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
-        ("pdf:\n  kind: cone\n", 2, "pdf", "gaussian, mixture, uniform, grid"),
+        ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
     ],
 )

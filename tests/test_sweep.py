@@ -44,6 +44,11 @@ def test_cases_are_the_cartesian_product_with_stable_hashes(tmp_path: Path) -> N
     assert [c.key for c in load_sweep(smoke_sweep(tmp_path)).cases] == [c.key for c in sweep.cases]
 
 
+def test_example_sweeps_validate() -> None:
+    for name in ("sweep-weights.yaml", "sweep-mismatch.yaml"):
+        assert len(load_sweep(REPO / "experiments" / name).cases) > 1
+
+
 def test_zip_and_repeats_spawn_distinct_seeds(tmp_path: Path) -> None:
     path = tmp_path / "z.yaml"
     path.write_text(f"base: {REPO / 'experiments' / 'smoke.yaml'}\nzip:\n  plan.ergodic_weight: [1, 2, 3]\n"
