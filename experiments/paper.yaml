@@ -58,6 +58,7 @@ track:
   horizon: 1.5
   control_horizon: 1.5
   sample_time: 0.1
+  substeps: 10                        # RK4 sub-steps per delta: at 3 m/s the sway mode is ~150 1/s
   Q: 0.9                              # Q = 0.9 I_3 (Section V)
   R: 0.001                            # R = 0.001 I_2 on u = (u1, u2), eq. 43
   solver: ipopt

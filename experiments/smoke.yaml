@@ -23,5 +23,6 @@ track:
   inputs: u
   horizon: 0.5
   sample_time: 0.1
+  substeps: 10                        # fast paper-literal fish: RK4 needs h <= 0.01 s
   duration: 2.0
   initial_offset: {X: -0.03, Y: 0.03, psi: 0.05}
