@@ -24,6 +24,7 @@ class _Step:
     F: Any  # (z, w) -> z_next
     FJ: Any  # (z, w) -> (z_next, A, B)
     P: Any  # (z, alpha, mu, K) -> (z_next, w): one step of the projection operator
+    H: Any  # (z, w, lam) -> Hessian of lam . F(z, w) w.r.t. (z, w) (10x10)
 
 
 def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
@@ -53,7 +54,12 @@ def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
             "P", [z, alpha, mu, K, lim], [F(z, wp), wp], ["z", "alpha", "mu", "K", "lim"],
             ["zn", "w"],
         )
-        _STEP_CACHE[key] = _Step(F, FJ, P)
+        lam = ca.SX.sym("lam", 8)
+        H = ca.Function(
+            "H", [z, w, lam], [ca.hessian(ca.dot(lam, zn), ca.vertcat(z, w))[0]],
+            ["z", "w", "lam"], ["H"],
+        )
+        _STEP_CACHE[key] = _Step(F, FJ, P, H)
     return _STEP_CACHE[key]
 
 
@@ -67,6 +73,7 @@ class Horizon:
         self._jac = s.FJ.map(n)
         self._roll = s.F.mapaccum("roll", n)
         self._proj = s.P.mapaccum("proj", n)
+        self._hess = s.H.map(n)
 
     def linearize(self, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``A_i = dF/dz``, ``B_i = dF/dw`` at ``(z_i, w_i)``: ``(N, 8, 8)``, ``(N, 8, 2)``."""
@@ -75,6 +82,12 @@ class Horizon:
         A = np.asarray(A).reshape(8, n, 8).transpose(1, 0, 2)
         B = np.asarray(B).reshape(8, n, 2).transpose(1, 0, 2)
         return A, B
+
+    def lagrangian_hessians(self, z: np.ndarray, w: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Hessians of ``lam_{i+1} . F(z_i, w_i)`` w.r.t. ``(z_i, w_i)``: ``(N, 10, 10)``;
+        ``lam`` is ``(N, 8)`` (the multiplier of each step's output)."""
+        H = np.asarray(self._hess(z[:-1].T, w.T, lam.T))
+        return H.reshape(10, self.n, 10).transpose(1, 0, 2)
 
     def rollout(self, z0: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Open-loop simulation from ``z0`` with rates ``w`` (``(N, 2)``): ``(N+1, 8)``."""

@@ -42,7 +42,12 @@ from fishexp.planner.problem import (
 Callback = Callable[[dict[str, float]], None]
 
 USE_CAP = False  # fraction-to-boundary cap of the first trial step (off: LM does it)
-SATURATE = False  # saturate rates in the projection (experimental: defeats the line search)
+SATURATE = True  # saturate rates in the projection (inputs and rates stay in their boxes)
+CLIP_BLOCKS = True  # clip the ergodic 2x2 blocks PSD (else: shift M to PD)
+EXACT_HESSIAN = False  # add the dynamics' second-order term (Lagrangian Hessian)
+DEBUG = bool(__import__('os').environ.get('PTO_DEBUG'))
+EXPAND = 4  # at most 2^EXPAND-long steps of the expanding line search
+CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a QP)
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -125,7 +130,7 @@ def _psd_clip(H: np.ndarray) -> np.ndarray:
     return (V * np.maximum(lam, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
-def newton_direction(
+def newton_system(
     A: np.ndarray,
     B: np.ndarray,
     K: np.ndarray,
@@ -133,20 +138,21 @@ def newton_direction(
     Rd: np.ndarray,
     lm_z: np.ndarray | None = None,
     lm_w: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Condensed Newton step in closed-loop coordinates ``dw_i = -K_i dz_i + dv_i``.
+    Hdyn: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Condensed Newton system in closed-loop coordinates ``dw_i = -K_i dz_i + dv_i``.
 
-    ``dz = S dv``, ``dw = T dv``; solve ``(S^T H S + T^T Hw T) dv = -(S^T a + T^T b)`` with
-    ``H`` = ergodic Hessian on (X, Y) with its per-sample 2x2 second-derivative blocks clipped
-    positive semi-definite (the Gauss-Newton part ``gn^T gn`` is kept exactly: clipping the
-    eigenvalues of the whole Hessian would remove curvature in the gradient's own directions
-    and overshoot) + diagonal barrier Hessian; ``Hw`` = ``dt R`` blocks + diagonal rate-barrier
-    Hessian. ``(gn S)^T (gn S)`` is only ``(K+1)^2`` rows deep, so no ``2(N+1)``-square
-    Hessian is ever formed.
+    ``dz = S dv``, ``dw = T dv``; returns ``M = S^T H S + T^T Hw T``, ``g = S^T a + T^T b``,
+    ``S`` (``(8(N+1), 2N)``) and ``T`` (``(2N, 2N)``). ``H`` = ergodic Hessian on (X, Y) with
+    its per-sample 2x2 second-derivative blocks clipped positive semi-definite (the
+    Gauss-Newton part ``gn^T gn`` is kept exactly: clipping the eigenvalues of the whole
+    Hessian would remove curvature in the gradient's own directions and overshoot) + diagonal
+    barrier Hessian; ``Hw`` = ``dt R`` blocks + diagonal rate-barrier Hessian.
+    ``(gn S)^T (gn S)`` is only ``(K+1)^2`` rows deep, so no ``2(N+1)``-square Hessian is
+    ever formed.
 
     ``lm_z`` (8) and ``lm_w`` (2) are optional Levenberg-Marquardt diagonal weights added to
-    the state and rate Hessians at every sample (a trust region: the barrier has no curvature
-    where it is inactive, so without it the step in e.g. ``u2`` is many box widths long).
+    the state and rate Hessians at every sample (a trust region).
     """
     n = A.shape[0]
     m = 2 * n
@@ -159,13 +165,19 @@ def newton_direction(
     T = -np.einsum("ijk,ikm->ijm", K, S[:-1])
     T[np.arange(n), 0, 2 * np.arange(n)] += 1.0
     T[np.arange(n), 1, 2 * np.arange(n) + 1] += 1.0
-    Sxy = S[:, 3:5, :].reshape(2 * (n + 1), m)  # rows X0, Y0, X1, Y1, ... as the Hessian
+    Sb = S[:, 3:5, :]  # (N+1, 2, m)
+    Sxy = Sb.reshape(2 * (n + 1), m)  # rows X0, Y0, X1, Y1, ... as the Hessian
     Tm = T.reshape(m, m)
     Sm = S.reshape(8 * (n + 1), m)
     GS = d.hess_gn @ Sxy
     M = GS.T @ GS
-    Sb = S[:, 3:5, :]  # (N+1, 2, m)
-    M += np.einsum("iam,iab,ibn->mn", Sb, _psd_clip(d.hess_blocks), Sb, optimize=True)
+    # Per-sample blocks (clipped PSD) as one low-rank product: blocks = L L^T.
+    Lp, Ln = _split_factor(d.hess_blocks)  # (N+1, 2, 2) each: blocks = Lp Lp^T - Ln Ln^T
+    LS = np.einsum("iba,ibm->iam", Lp, Sb).reshape(2 * (n + 1), m)
+    M += LS.T @ LS
+    if not CLIP_BLOCKS:
+        LS = np.einsum("iba,ibm->iam", Ln, Sb).reshape(2 * (n + 1), m)
+        M -= LS.T @ LS
     hz = d.hz_diag.copy()
     if lm_z is not None:
         hz += lm_z
@@ -183,12 +195,113 @@ def newton_direction(
         Hw[:, 1, 1] += lm_w[1]
     HwT = np.einsum("ijk,ikm->ijm", Hw, T).reshape(m, m)
     M += Tm.T @ HwT
+    if Hdyn is not None:
+        # Second-order dynamics term of the Lagrangian Hessian (exact Newton on J o P).
+        ZT = np.concatenate([S[:-1], T], axis=1)  # (N, 10, m)
+        HZ = np.einsum("ijk,ikm->ijm", Hdyn, ZT)
+        M += ZT.reshape(10 * n, m).T @ HZ.reshape(10 * n, m)
     g = Sm.T @ d.gz.reshape(-1) + Tm.T @ d.gw.reshape(-1)
     M = 0.5 * (M + M.T)
+    return M, g, Sm, Tm
+
+
+def _split_factor(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Lp, Ln`` with ``H = Lp Lp^T - Ln Ln^T`` for a stack of symmetric 2x2 blocks."""
+    H = 0.5 * (H + np.swapaxes(H, -1, -2))
+    lam, V = np.linalg.eigh(H)
+    return V * np.sqrt(np.maximum(lam, 0.0))[..., None, :], V * np.sqrt(
+        np.maximum(-lam, 0.0))[..., None, :]
+
+
+def newton_direction(
+    A: np.ndarray,
+    B: np.ndarray,
+    K: np.ndarray,
+    d: Derivatives,
+    Rd: np.ndarray,
+    lm_z: np.ndarray | None = None,
+    lm_w: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unconstrained condensed Newton step (see :func:`newton_system`): ``M dv = -g``."""
+    n = A.shape[0]
+    M, g, Sm, Tm = newton_system(A, B, K, d, Rd, lm_z, lm_w)
     dv = _pd_solve(M, -g)
-    dz = (Sm @ dv).reshape(n + 1, 8)
-    dw = (Tm @ dv).reshape(n, 2)
-    return dz, dw
+    return (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2)
+
+
+_QP_CACHE: dict[tuple[int, int, str], Any] = {}
+
+
+def _qp_solver(nv: int, nc: int, solver: str) -> Any:
+    """Cached dense convex QP solver (CasADi ``conic``) for ``nv`` variables and ``nc`` rows."""
+    key = (nv, nc, solver)
+    if key not in _QP_CACHE:
+        import casadi as ca
+
+        sp = {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)}
+        opts: dict[str, Any] = {"error_on_fail": False}
+        if solver == "qpoases":
+            opts.update(printLevel="none", sparse=False)
+        _QP_CACHE[key] = ca.conic("pto_direction", solver, sp, opts)
+    return _QP_CACHE[key]
+
+
+QP_SOLVER = "daqp"
+
+
+def constrained_direction(
+    problem: PlanProblem,
+    z: np.ndarray,
+    w: np.ndarray,
+    M: np.ndarray,
+    g: np.ndarray,
+    Sm: np.ndarray,
+    Tm: np.ndarray,
+) -> np.ndarray | None:
+    """Newton step ``dv`` with the (linear) input and rate boxes and the linearised domain as hard
+    constraints: ``min g.dv + 1/2 dv^T M dv`` s.t. the barrier edges hold along the step.
+
+    The inputs are integrators (``p_{i+1} = p_i + dt w_i``, exact in the linearisation too), so
+    their box is met exactly by every point of the trial segment; the projection then only
+    has to absorb second-order deviations. A bound that the iterate already violates is
+    relaxed to the current value (the QP stays feasible: ``dv = 0``). ``None`` when the QP
+    solver fails.
+    """
+    n = problem.n_intervals
+    bnd = _bounds(problem)
+    S3 = Sm.reshape(n + 1, 8, -1)
+    rows, lo, hi = [], [], []
+    zi = bnd.z_index
+    for j, k in enumerate(zi):
+        rows.append(S3[1:, k, :])
+        lo.append(np.minimum(bnd.z_lo[j], z[1:, k]) - z[1:, k])
+        hi.append(np.maximum(bnd.z_hi[j], z[1:, k]) - z[1:, k])
+    T3 = Tm.reshape(n, 2, -1)
+    for j in range(2):
+        rows.append(T3[:, j, :])
+        lo.append(np.minimum(bnd.w_lo[j], w[:, j]) - w[:, j])
+        hi.append(np.maximum(bnd.w_hi[j], w[:, j]) - w[:, j])
+    C = np.vstack(rows)
+    lba, uba = np.concatenate(lo), np.concatenate(hi)
+    # Scale the variables (rate-box widths) and the rows (unit norm) for the QP solver.
+    rw = problem.box.rate_hi - problem.box.rate_lo
+    D = np.tile(rw, n)
+    Ms = M * D[:, None] * D[None, :]
+    gs = g * D
+    Cs = C * D[None, :]
+    rn = np.linalg.norm(Cs, axis=1)
+    rn[rn == 0] = 1.0
+    Cs, lba, uba = Cs / rn[:, None], lba / rn, uba / rn
+    if not CLIP_BLOCKS:
+        lmin = float(np.linalg.eigvalsh(Ms)[0])
+        floor = 1e-8 * float(np.max(np.abs(np.diag(Ms))))
+        if lmin < floor:
+            Ms = Ms + (floor - lmin) * np.eye(Ms.shape[0])
+    solver = _qp_solver(Ms.shape[0], Cs.shape[0], QP_SOLVER)
+    sol = solver(h=Ms, g=gs, a=Cs, lba=lba, uba=uba)
+    if not solver.stats().get("success", False):
+        return None
+    return D * np.asarray(sol["x"]).ravel()
 
 
 def _pd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -307,6 +420,13 @@ def _record(it: int, parts: Any, step: float, dder: float) -> dict[str, float]:
 
 def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
     """Run PTO on ``problem`` with its ``descent`` metric; see the module docstring."""
+    from fishexp.planner._blas import single_thread
+
+    with single_thread():
+        return _solve_pto(problem, callback)
+
+
+def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
     t_build = time.perf_counter()
     n = problem.n_intervals
     hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, n)
@@ -351,7 +471,31 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
         K = lqr_gains(A, B, Qp, Rp)
         if problem.descent == "newton":
             check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
-            dz, dw = newton_direction(A, B, K, d, Rd, lm * lm_shape_z, lm * lm_shape_w)
+            Hdyn = None
+            if EXACT_HESSIAN:  # noqa: SIM102
+                mu_adj = np.empty((n, 8))  # multiplier of step i's output z_{i+1}
+                mu_adj[n - 1] = d.gz[n]
+                for i in range(n - 1, 0, -1):
+                    mu_adj[i - 1] = d.gz[i] - K[i].T @ d.gw[i] + (A[i] - B[i] @ K[i]).T @ mu_adj[i]
+                Hdyn = hz.lagrangian_hessians(z, w, mu_adj)
+            M0, g, Sm, Tm = newton_system(A, B, K, d, Rd, None, None, Hdyn)
+            Sp = Sm.reshape(n + 1, 8, -1)[:, 6:8, :].reshape(2 * (n + 1), -1)
+            Dlm = Sp.T @ (np.tile(lm_shape_z[6:8], n + 1)[:, None] * Sp) + Tm.T @ (
+                np.tile(lm_shape_w, n)[:, None] * Tm)
+            while True:
+                M = M0 + lm * Dlm
+                try:
+                    np.linalg.cholesky(M)
+                    break
+                except np.linalg.LinAlgError:
+                    lm = min(max(lm * 10.0, 1e-6), LM_MAX)
+                    if lm >= LM_MAX:
+                        break
+            dv = constrained_direction(problem, z, w, M, g, Sm, Tm) if CONSTRAINED else None
+            if dv is None:
+                dv = _pd_solve(M, -g)
+            dz, dw = (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2)
+            pred = -float(g @ dv + 0.5 * dv @ M @ dv)
         else:
             dz, dw = riccati_direction(A, B, d, Qd, Rd)
         check_finite("pto descent direction", dz, dw)
@@ -377,6 +521,21 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
                     accepted = (zt, wt, pt)
                     break
             gamma *= ARMIJO_SHRINK
+        if accepted is not None and gamma >= 0.999 and EXPAND > 0:
+            # Expanding line search: along directions of negative or small curvature the PD
+            # model under-steps (actual decrease ~ twice the predicted one); try longer steps
+            # while they keep decreasing J.
+            for _ in range(EXPAND):
+                g2 = 2.0 * gamma
+                zt, wt = hz.project(
+                    problem.z0, z + g2 * dz, w + g2 * dw, K, limits if SATURATE else None
+                )
+                if not (np.all(np.isfinite(zt)) and np.all(np.isfinite(wt))):
+                    break
+                pt = objective_parts(problem, zt, wt)
+                if not (np.isfinite(pt.objective) and pt.objective < accepted[2].objective):
+                    break
+                gamma, accepted = g2, (zt, wt, pt)
         if accepted is None:
             # Near a stationary point rounding alone can defeat Armijo: that is convergence.
             if abs(dder) <= 1e-8 * max(abs(parts.objective), 1e-300):
@@ -389,8 +548,14 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
             )
         if problem.descent == "newton":
             # Trust-region bookkeeping: a full step means the model is trusted -> shrink.
-            if gamma >= 0.999:
-                lm = max(lm / 3.0, LM_MIN)
+            rho = (parts.objective - accepted[2].objective) / max(pred, 1e-300)
+            if DEBUG:
+                print(f"it {it} J {accepted[2].objective:.6g} lm {lm:.2g} g {gamma:.3g} "
+                      f"rho {rho:.3g} pred {pred:.3g} dder {dder:.3g}")
+            if gamma >= 0.999 and rho > 0.75:  # (gamma > 1: expanded)
+                lm = max(lm / 4.0, LM_MIN)
+            elif gamma >= 0.999 and rho > 0.25:
+                pass
             else:
                 lm = min(lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
         J_old = parts.objective
