@@ -41,13 +41,14 @@ from fishexp.planner.problem import (
 
 Callback = Callable[[dict[str, float]], None]
 
-USE_CAP = False  # fraction-to-boundary cap of the first trial step (off: LM does it)
 SATURATE = True  # saturate rates in the projection (inputs and rates stay in their boxes)
 CLIP_BLOCKS = True  # clip the ergodic 2x2 blocks PSD (else: shift M to PD)
 EXACT_HESSIAN = False  # add the dynamics' second-order term (Lagrangian Hessian)
-DEBUG = bool(__import__('os').environ.get('PTO_DEBUG'))
 EXPAND = 4  # at most 2^EXPAND-long steps of the expanding line search
 CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a QP)
+#: Multi-start (newton, no user guess): successive halving over the candidate guesses, as
+#: ``(iterations, survivors)`` rounds; the survivor of the last round runs to convergence.
+MULTI_START: tuple[tuple[int, int], ...] = ((2, 6), (4, 2), (6, 1))
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -292,16 +293,41 @@ def constrained_direction(
     rn = np.linalg.norm(Cs, axis=1)
     rn[rn == 0] = 1.0
     Cs, lba, uba = Cs / rn[:, None], lba / rn, uba / rn
-    if not CLIP_BLOCKS:
-        lmin = float(np.linalg.eigvalsh(Ms)[0])
-        floor = 1e-8 * float(np.max(np.abs(np.diag(Ms))))
-        if lmin < floor:
-            Ms = Ms + (floor - lmin) * np.eye(Ms.shape[0])
-    solver = _qp_solver(Ms.shape[0], Cs.shape[0], QP_SOLVER)
-    sol = solver(h=Ms, g=gs, a=Cs, lba=lba, uba=uba)
-    if not solver.stats().get("success", False):
+    # Working set: only the rows that can matter go to the QP solver (passing dense data to
+    # CasADi costs more than the solve). Start from the rows violated by the unconstrained
+    # step or close to their bound, add any the solution violates, repeat.
+    try:
+        L = np.linalg.cholesky(Ms)
+    except np.linalg.LinAlgError:
         return None
-    return D * np.asarray(sol["x"]).ravel()
+    x = -np.linalg.solve(L.T, np.linalg.solve(L, gs))
+    scale = np.maximum(uba - lba, 1e-300)
+    cx = Cs @ x
+    work = (cx < lba) | (cx > uba) | (np.minimum(-lba, uba) < QP_NEAR * scale)
+    tol = 1e-9 * scale
+    for _ in range(QP_ROUNDS):
+        idx = np.flatnonzero(work)
+        if idx.size == 0:
+            return D * x
+        nc = -(-idx.size // 16) * 16  # padded: few distinct solver shapes
+        a = np.zeros((nc, Ms.shape[0]))
+        lb, ub = np.full(nc, -np.inf), np.full(nc, np.inf)
+        a[: idx.size], lb[: idx.size], ub[: idx.size] = Cs[idx], lba[idx], uba[idx]
+        solver = _qp_solver(Ms.shape[0], nc, QP_SOLVER)
+        sol = solver(h=Ms, g=gs, a=a, lba=lb, uba=ub)
+        if not solver.stats().get("success", False):
+            return None
+        x = np.asarray(sol["x"]).ravel()
+        cx = Cs @ x
+        viol = ((cx < lba - tol) | (cx > uba + tol)) & ~work
+        if not viol.any():
+            return D * x
+        work |= viol
+    return None
+
+
+QP_NEAR = 0.05  # rows whose slack is below this fraction of their range join the working set
+QP_ROUNDS = 6
 
 
 def _pd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -319,36 +345,6 @@ def _pd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         y = np.linalg.solve(L, rhs)
         return np.linalg.solve(L.T, y)
     raise PlanningError("pto: the condensed Newton matrix could not be made positive definite")
-
-
-def max_step(problem: PlanProblem, z: np.ndarray, w: np.ndarray, dz: np.ndarray,
-             dw: np.ndarray) -> float:
-    """Largest ``gamma <= 1`` keeping every bounded quantity that is inside its real bound
-    (inputs, rates, positions) inside it along the linear step.
-
-    The quadratic barrier has no curvature where it is inactive, so a Newton step would
-    happily cross a bound by many box widths (``u2``'s box is 1.2e-3 wide); capping the first
-    trial like an interior-point fraction-to-boundary rule keeps the step meaningful.
-    """
-    L1, L2 = problem.domain
-    box = problem.box
-    vals = [z[:, 6:8], w]
-    steps = [dz[:, 6:8], dw]
-    los, his = [box.lo, box.rate_lo], [box.hi, box.rate_hi]
-    if problem.domain_barrier:
-        vals.append(z[:, 3:5])
-        steps.append(dz[:, 3:5])
-        los.append(np.zeros(2))
-        his.append(np.array([L1, L2]))
-    gamma = 1.0
-    for v, s, lo, hi in zip(vals, steps, los, his, strict=True):
-        inside = (v >= lo) & (v <= hi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            g = np.where(s > 0, (hi - v) / s, np.where(s < 0, (lo - v) / s, np.inf))
-        g = g[inside & np.isfinite(g)]
-        if g.size:
-            gamma = min(gamma, float(g.min()))
-    return max(gamma, 1e-12)
 
 
 # --------------------------------------------------------------------------- initial guess
@@ -418,101 +414,119 @@ def _record(it: int, parts: Any, step: float, dder: float) -> dict[str, float]:
     }
 
 
-def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
-    """Run PTO on ``problem`` with its ``descent`` metric; see the module docstring."""
-    from fishexp.planner._blas import single_thread
+class _Context:
+    """What every run of one problem shares: dynamics, weights, limits."""
 
-    with single_thread():
-        return _solve_pto(problem, callback)
+    def __init__(self, problem: PlanProblem) -> None:
+        self.problem = problem
+        n = self.n = problem.n_intervals
+        self.hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, n)
+        dt = problem.dt
+        self.Rd = dt * problem.control_weight
+        qp, rp = projection_weights(problem)
+        self.Qp, self.Rp = dt * np.diag(qp), dt * np.diag(rp)
+        self.Qd = dt * np.eye(8)  # paper metric: Q = I on the state
+        # Levenberg-Marquardt shape (box-normalised inputs and rates).
+        self.lm_shape_p = (problem.box.hi - problem.box.lo) ** -2.0
+        self.lm_shape_w = (problem.box.rate_hi - problem.box.rate_lo) ** -2.0
+        bnd = _bounds(problem)
+        ni = 2 if problem.domain_barrier else 0  # input entries follow X, Y in the bounds
+        self.limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
 
-
-def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
-    t_build = time.perf_counter()
-    n = problem.n_intervals
-    hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, n)
-    build_time = time.perf_counter() - t_build
-
-    t0 = time.perf_counter()
-    dt = problem.dt
-    Rd = dt * problem.control_weight
-    qp, rp = projection_weights(problem)
-    Qp, Rp = dt * np.diag(qp), dt * np.diag(rp)
-    Qd = dt * np.eye(8)  # paper metric: Q = I on the state
-    # Levenberg-Marquardt shape (box-normalised inputs and rates) and adaptive size.
-    lm_shape_z = np.zeros(8)
-    lm_shape_z[6:8] = (problem.box.hi - problem.box.lo) ** -2.0
-    lm_shape_w = (problem.box.rate_hi - problem.box.rate_lo) ** -2.0
-    lm = LM_INITIAL
-    bnd = _bounds(problem)
-    ni = 2 if problem.domain_barrier else 0  # input entries follow X, Y in the barrier bounds
-    limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
-
-    z, w = initial_guess(problem, hz)
-    check_finite("pto initial guess", z, w)
-    parts = objective_parts(problem, z, w)
-    history = [_record(0, parts, 0.0, float("nan"))]
-    if callback is not None:
-        callback(history[-1])
-
-    def result(converged: bool, message: str) -> PlanResult:
-        return PlanResult(
-            t=problem.t, z=z, w=w, history=history, converged=converged, message=message,
-            solve_time_s=time.perf_counter() - t0, build_time_s=build_time,
-            objective=parts.objective, ergodic_metric=parts.ergodic_metric,
-            control_effort=parts.control_effort, barrier=parts.barrier,
-            method=f"pto-{problem.descent}",
+    def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray):
+        return self.hz.project(
+            self.problem.z0, alpha, mu, K, self.limits if SATURATE else None
         )
 
-    converged, message = False, f"maximum iterations ({problem.max_iterations}) reached"
-    for it in range(1, problem.max_iterations + 1):
-        A, B = hz.linearize(z, w)
-        d = derivatives(problem, z, w, hessian=problem.descent == "newton")
-        check_finite("pto linearisation", A, B, d.gz, d.gw)
-        K = lqr_gains(A, B, Qp, Rp)
-        if problem.descent == "newton":
-            check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
-            Hdyn = None
-            if EXACT_HESSIAN:  # noqa: SIM102
-                mu_adj = np.empty((n, 8))  # multiplier of step i's output z_{i+1}
-                mu_adj[n - 1] = d.gz[n]
-                for i in range(n - 1, 0, -1):
-                    mu_adj[i - 1] = d.gz[i] - K[i].T @ d.gw[i] + (A[i] - B[i] @ K[i]).T @ mu_adj[i]
-                Hdyn = hz.lagrangian_hessians(z, w, mu_adj)
-            M0, g, Sm, Tm = newton_system(A, B, K, d, Rd, None, None, Hdyn)
-            Sp = Sm.reshape(n + 1, 8, -1)[:, 6:8, :].reshape(2 * (n + 1), -1)
-            Dlm = Sp.T @ (np.tile(lm_shape_z[6:8], n + 1)[:, None] * Sp) + Tm.T @ (
-                np.tile(lm_shape_w, n)[:, None] * Tm)
-            while True:
-                M = M0 + lm * Dlm
-                try:
-                    np.linalg.cholesky(M)
+
+class _Run:
+    """One PTO descent from one initial guess, advanced an iteration at a time."""
+
+    def __init__(self, ctx: _Context, z: np.ndarray, w: np.ndarray) -> None:
+        self.ctx = ctx
+        self.z, self.w = z, w
+        self.parts = objective_parts(ctx.problem, z, w)
+        self.history = [_record(0, self.parts, 0.0, float("nan"))]
+        self.lm = LM_INITIAL
+        self.done: str | None = None  # stopping message once finished
+        self.converged = False
+        self.error: PlanningError | None = None
+
+    @property
+    def objective(self) -> float:
+        return self.parts.objective
+
+    def _finish(self, converged: bool, message: str) -> None:
+        self.converged, self.done = converged, message
+
+    def _newton(self, A, B, K, d) -> tuple[np.ndarray, np.ndarray, float]:
+        ctx, problem, n = self.ctx, self.ctx.problem, self.ctx.n
+        check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
+        Hdyn = None
+        if EXACT_HESSIAN:
+            mu = np.empty((n, 8))  # multiplier of step i's output z_{i+1}
+            mu[n - 1] = d.gz[n]
+            for i in range(n - 1, 0, -1):
+                mu[i - 1] = d.gz[i] - K[i].T @ d.gw[i] + (A[i] - B[i] @ K[i]).T @ mu[i]
+            Hdyn = ctx.hz.lagrangian_hessians(self.z, self.w, mu)
+        M0, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, None, None, Hdyn)
+        Sp = Sm.reshape(n + 1, 8, -1)[:, 6:8, :].reshape(2 * (n + 1), -1)
+        Dlm = Sp.T @ (np.tile(ctx.lm_shape_p, n + 1)[:, None] * Sp) + Tm.T @ (
+            np.tile(ctx.lm_shape_w, n)[:, None] * Tm
+        )
+        while True:
+            M = M0 + self.lm * Dlm
+            if not EXACT_HESSIAN and CLIP_BLOCKS:
+                break  # positive definite by construction
+            try:
+                np.linalg.cholesky(M)
+                break
+            except np.linalg.LinAlgError:
+                self.lm = min(max(self.lm * 10.0, 1e-6), LM_MAX)
+                if self.lm >= LM_MAX:
                     break
-                except np.linalg.LinAlgError:
-                    lm = min(max(lm * 10.0, 1e-6), LM_MAX)
-                    if lm >= LM_MAX:
-                        break
-            dv = constrained_direction(problem, z, w, M, g, Sm, Tm) if CONSTRAINED else None
-            if dv is None:
-                dv = _pd_solve(M, -g)
-            dz, dw = (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2)
-            pred = -float(g @ dv + 0.5 * dv @ M @ dv)
+        dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm) if CONSTRAINED else None
+        if dv is None:
+            dv = _pd_solve(M, -g)
+        pred = -float(g @ dv + 0.5 * dv @ M @ dv)
+        return (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2), pred
+
+    def iterate(self) -> None:
+        """One PTO iteration (no-op once finished); failures end the run with ``error``."""
+        if self.done is not None:
+            return
+        try:
+            self._iterate()
+        except PlanningError as e:
+            self.error = e
+            self._finish(False, str(e))
+
+    def _iterate(self) -> None:
+        ctx, problem = self.ctx, self.ctx.problem
+        z, w, parts = self.z, self.w, self.parts
+        it = len(self.history)
+        A, B = ctx.hz.linearize(z, w)
+        newton = problem.descent == "newton"
+        d = derivatives(problem, z, w, hessian=newton)
+        check_finite("pto linearisation", A, B, d.gz, d.gw)
+        K = lqr_gains(A, B, ctx.Qp, ctx.Rp)
+        if newton:
+            dz, dw, pred = self._newton(A, B, K, d)
         else:
-            dz, dw = riccati_direction(A, B, d, Qd, Rd)
+            dz, dw = riccati_direction(A, B, d, ctx.Qd, ctx.Rd)
+            pred = float("nan")
         check_finite("pto descent direction", dz, dw)
         dder = float(np.sum(d.gz * dz) + np.sum(d.gw * dw))
         if abs(dder) < problem.tolerance:
-            converged, message = True, f"|DJ.zeta| = {abs(dder):.3g} < tolerance"
-            break
+            self._finish(True, f"|DJ.zeta| = {abs(dder):.3g} < tolerance")
+            return
         if dder > 0:
             raise PlanningError(
-                f"pto: not a descent direction (DJ.zeta = {dder:.3g}) at iteration {it}",
-                result(False, "not a descent direction"),
+                f"pto: not a descent direction (DJ.zeta = {dder:.3g}) at iteration {it}"
             )
-        gamma, accepted = (max_step(problem, z, w, dz, dw) if USE_CAP else 1.0), None
+        gamma, accepted = 1.0, None
         for _ in range(MAX_BACKTRACKS):
-            zt, wt = hz.project(
-                problem.z0, z + gamma * dz, w + gamma * dw, K, limits if SATURATE else None
-            )
+            zt, wt = ctx.project(z + gamma * dz, w + gamma * dw, K)
             if np.all(np.isfinite(zt)) and np.all(np.isfinite(wt)):
                 pt = objective_parts(problem, zt, wt)
                 if np.isfinite(pt.objective) and (
@@ -527,9 +541,7 @@ def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRe
             # while they keep decreasing J.
             for _ in range(EXPAND):
                 g2 = 2.0 * gamma
-                zt, wt = hz.project(
-                    problem.z0, z + g2 * dz, w + g2 * dw, K, limits if SATURATE else None
-                )
+                zt, wt = ctx.project(z + g2 * dz, w + g2 * dw, K)
                 if not (np.all(np.isfinite(zt)) and np.all(np.isfinite(wt))):
                     break
                 pt = objective_parts(problem, zt, wt)
@@ -539,31 +551,99 @@ def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRe
         if accepted is None:
             # Near a stationary point rounding alone can defeat Armijo: that is convergence.
             if abs(dder) <= 1e-8 * max(abs(parts.objective), 1e-300):
-                converged, message = True, "line search at rounding level"
-                break
+                self._finish(True, "line search at rounding level")
+                return
             raise PlanningError(
                 f"pto: the line search cannot decrease J at iteration {it} "
-                f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})",
-                result(False, "line search failed"),
+                f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})"
             )
-        if problem.descent == "newton":
-            # Trust-region bookkeeping: a full step means the model is trusted -> shrink.
+        if newton:
+            # Trust-region bookkeeping on the ratio of actual to predicted decrease.
             rho = (parts.objective - accepted[2].objective) / max(pred, 1e-300)
-            if DEBUG:
-                print(f"it {it} J {accepted[2].objective:.6g} lm {lm:.2g} g {gamma:.3g} "
-                      f"rho {rho:.3g} pred {pred:.3g} dder {dder:.3g}")
             if gamma >= 0.999 and rho > 0.75:  # (gamma > 1: expanded)
-                lm = max(lm / 4.0, LM_MIN)
-            elif gamma >= 0.999 and rho > 0.25:
-                pass
-            else:
-                lm = min(lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
+                self.lm = max(self.lm / 4.0, LM_MIN)
+            elif not (gamma >= 0.999 and rho > 0.25):
+                self.lm = min(self.lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
         J_old = parts.objective
-        z, w, parts = accepted
-        history.append(_record(it, parts, gamma, dder))
+        self.z, self.w, self.parts = accepted
+        self.history.append(_record(it, self.parts, gamma, dder))
+        if abs(J_old - self.parts.objective) <= REL_CHANGE_TOL * abs(J_old):
+            self._finish(True, "relative objective change below 1e-10")
+
+
+def _starts(ctx: _Context) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Finite initial guesses, lowest objective first (the user's only, when given)."""
+    problem = ctx.problem
+    if problem.initial_rates is not None:
+        w = np.asarray(problem.initial_rates, float)
+        return [(ctx.hz.rollout(problem.z0, w), w)]
+    scored = []
+    for w in candidate_rates(problem):
+        z = ctx.hz.rollout(problem.z0, w)
+        if not np.all(np.isfinite(z)):
+            continue
+        J = objective_parts(problem, z, w).objective
+        if np.isfinite(J):
+            scored.append((J, len(scored), z, w))
+    scored.sort(key=lambda s: (s[0], s[1]))
+    return [(z, w) for _, _, z, w in scored]
+
+
+def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
+    """Run PTO on ``problem`` with its ``descent`` metric; see the module docstring.
+
+    With the ``newton`` metric and no user guess, the descent starts from every candidate
+    guess (:func:`candidate_rates`) and keeps the best ones after a few iterations
+    (:data:`MULTI_START`); the returned history is that of the winning start.
+    """
+    from fishexp.planner._blas import single_thread
+
+    with single_thread():
+        return _solve_pto(problem, callback)
+
+
+def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
+    t_build = time.perf_counter()
+    ctx = _Context(problem)
+    build_time = time.perf_counter() - t_build
+
+    t0 = time.perf_counter()
+    starts = _starts(ctx)
+    if not starts:
+        raise PlanningError("pto: every initial guess gives a non-finite trajectory")
+    check_finite("pto initial guess", *starts[0])
+    multi = problem.descent == "newton" and problem.initial_rates is None and len(starts) > 1
+    runs = [_Run(ctx, z, w) for z, w in (starts if multi else starts[:1])]
+    if multi:
+        for iters, keep in MULTI_START:
+            for r in runs:
+                for _ in range(min(iters, problem.max_iterations - len(r.history) + 1)):
+                    r.iterate()
+            ok = [r for r in runs if r.error is None] or runs
+            runs = sorted(ok, key=lambda r: r.objective)[:keep]
+    run = runs[0]
+    reported = 0
+
+    def report() -> None:
+        nonlocal reported
         if callback is not None:
-            callback(history[-1])
-        if abs(J_old - parts.objective) <= REL_CHANGE_TOL * abs(J_old):
-            converged, message = True, "relative objective change below 1e-10"
-            break
-    return result(converged, message)
+            for h in run.history[reported:]:
+                callback(h)
+        reported = len(run.history)
+
+    report()
+    while run.done is None and len(run.history) <= problem.max_iterations:
+        run.iterate()
+        report()
+    message = run.done or f"maximum iterations ({problem.max_iterations}) reached"
+    result = PlanResult(
+        t=problem.t, z=run.z, w=run.w, history=run.history, converged=run.converged,
+        message=message, solve_time_s=time.perf_counter() - t0, build_time_s=build_time,
+        objective=run.objective, ergodic_metric=run.parts.ergodic_metric,
+        control_effort=run.parts.control_effort, barrier=run.parts.barrier,
+        method=f"pto-{problem.descent}",
+    )
+    if run.error is not None:
+        run.error.result = result
+        raise run.error
+    return result
