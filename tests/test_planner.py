@@ -161,3 +161,24 @@ def test_invalid_problems_are_rejected() -> None:
         paper_like(horizon=2.55)
     with pytest.raises(ValueError, match="method"):
         solve(paper_like(), "bogus")  # type: ignore[arg-type]
+
+
+def test_newton_no_worse_than_direct() -> None:
+    """The multi-start condensed Newton reaches at least IPOPT's objective (same discrete J,
+    hard bounds there, barrier here) with a feasible plan."""
+    newton = solve(paper_like(max_iterations=60), "pto")
+    direct = solve(paper_like(max_iterations=300), "direct")
+    assert newton.objective <= direct.objective * (1 + 1e-3)
+    p = paper_like()
+    m = plan_metrics(p, newton)
+    assert m["max_input_violation"] == m["max_rate_violation"] == m["max_domain_violation"] == 0
+    assert reintegration_error(p, newton) < 5e-4
+
+
+def test_multi_start_history_is_that_of_the_winner() -> None:
+    p = paper_like(max_iterations=20)
+    seen: list[dict[str, float]] = []
+    r = solve(p, "pto", callback=seen.append)
+    assert seen == r.history
+    assert [h["iteration"] for h in r.history] == list(range(len(r.history)))
+    assert r.history[-1]["objective"] == r.objective

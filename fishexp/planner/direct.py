@@ -50,7 +50,7 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     W = ca.MX.sym("W", 2, n)
     phi = ca.MX.sym("phi", K + 1, K + 1)
     qR = ca.MX.sym("qR", 5)  # q, R (column-major 2x2)
-    gaps = step.F.map(n)(Z[:, :-1], W) - Z[:, 1:]
+    gaps = step.F_sym.map(n)(Z[:, :-1], W) - Z[:, 1:]
     k = np.arange(K + 1, dtype=float)
     X, Y = Z[3, :].T, Z[4, :].T
     Cx = ca.cos(ca.mtimes(X, ca.DM(np.pi * k / L1).T))

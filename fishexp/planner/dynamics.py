@@ -16,15 +16,54 @@ import numpy as np
 from fishexp.model import FishModel, Inputs, rk4_step
 
 _STEP_CACHE: dict[tuple[Any, ...], _Step] = {}
+
+#: Compile the step functions to C (cached on disk, :mod:`fishexp.jitcache`): ~5 s once per
+#: ``(model, inputs, dt, substeps)``, then Jacobians ~8x faster than CasADi's VM. Off with
+#: ``FISHEXP_PLANNER_JIT=0``; any failure (no C compiler) falls back to the VM.
+JIT_ENV = "FISHEXP_PLANNER_JIT"
+#: Compile time of the last step-function build (0 when cached or not compiled).
+last_compile_s = 0.0
 _HORIZON_CACHE: dict[tuple[Any, ...], Horizon] = {}
 
 
 @dataclass(frozen=True)
 class _Step:
+    F_sym: Any  # (z, w) -> z_next, differentiable (SX): for symbolic use (direct)
     F: Any  # (z, w) -> z_next
     FJ: Any  # (z, w) -> (z_next, A, B)
     P: Any  # (z, alpha, mu, K) -> (z_next, w): one step of the projection operator
-    H: Any  # (z, w, lam) -> Hessian of lam . F(z, w) w.r.t. (z, w) (10x10)
+    lagrangian_hessian: Any  # () -> (z, w, lam) -> Hessian of lam . F w.r.t. (z, w), lazily
+
+    @property
+    def H(self) -> Any:
+        return self.lagrangian_hessian()
+
+
+def _jit(key: tuple[Any, ...], funcs: list[Any]) -> list[Any] | None:
+    """The functions compiled to one shared library (disk cache), or ``None`` on failure."""
+    import os
+
+    global last_compile_s
+    if os.environ.get(JIT_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    try:
+        import casadi as ca
+
+        from fishexp.jitcache import compiled_library, default_cache_dir, hash_key
+
+        def generate(path: Any) -> None:
+            cg = ca.CodeGenerator(path.name, {"with_header": False})
+            for f in funcs:
+                cg.add(f)
+            cg.generate(str(path.parent) + os.sep)
+
+        lib, last_compile_s = compiled_library(
+            default_cache_dir(), hash_key("planner-step", key, ca.__version__), "plan_step",
+            generate,
+        )
+        return [ca.external(f.name(), str(lib)) for f in funcs]
+    except Exception:  # any failure to compile means: run in the VM
+        return None
 
 
 def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
@@ -54,12 +93,22 @@ def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
             "P", [z, alpha, mu, K, lim], [F(z, wp), wp], ["z", "alpha", "mu", "K", "lim"],
             ["zn", "w"],
         )
-        lam = ca.SX.sym("lam", 8)
-        H = ca.Function(
-            "H", [z, w, lam], [ca.hessian(ca.dot(lam, zn), ca.vertcat(z, w))[0]],
-            ["z", "w", "lam"], ["H"],
-        )
-        _STEP_CACHE[key] = _Step(F, FJ, P, H)
+        hess: list[Any] = []
+
+        def lagrangian_hessian() -> Any:
+            if not hess:
+                lam = ca.SX.sym("lam", 8)
+                hess.append(ca.Function(
+                    "H", [z, w, lam], [ca.hessian(ca.dot(lam, zn), ca.vertcat(z, w))[0]],
+                    ["z", "w", "lam"], ["H"],
+                ))
+            return hess[0]
+
+        F_sym = F
+        compiled = _jit(key, [F, FJ, P])
+        if compiled is not None:
+            F, FJ, P = compiled
+        _STEP_CACHE[key] = _Step(F_sym, F, FJ, P, lagrangian_hessian)
     return _STEP_CACHE[key]
 
 

@@ -48,7 +48,10 @@ EXPAND = 4  # at most 2^EXPAND-long steps of the expanding line search
 CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a QP)
 #: Multi-start (newton, no user guess): successive halving over the candidate guesses, as
 #: ``(iterations, survivors)`` rounds; the survivor of the last round runs to convergence.
-MULTI_START: tuple[tuple[int, int], ...] = ((2, 6), (4, 2), (6, 1))
+MULTI_START: tuple[tuple[int, int], ...] = ((6, 4), (6, 1))
+#: At most this many candidates (lowest initial objective first) enter the multi-start, scaled
+#: down for long horizons: ``max(MULTI_START_MIN, MULTI_START_MAX * 50 / N)``.
+MULTI_START_MAX, MULTI_START_MIN = 16, 3
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -586,7 +589,11 @@ def _starts(ctx: _Context) -> list[tuple[np.ndarray, np.ndarray]]:
         if np.isfinite(J):
             scored.append((J, len(scored), z, w))
     scored.sort(key=lambda s: (s[0], s[1]))
-    return [(z, w) for _, _, z, w in scored]
+    out: list[tuple[np.ndarray, np.ndarray]] = []
+    for _, _, z, w in scored:  # drop duplicates (e.g. a zero-turn target = the zero rates)
+        if not any(np.array_equal(w, w2) for _, w2 in out):
+            out.append((z, w))
+    return out
 
 
 def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanResult:
@@ -613,6 +620,9 @@ def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRe
         raise PlanningError("pto: every initial guess gives a non-finite trajectory")
     check_finite("pto initial guess", *starts[0])
     multi = problem.descent == "newton" and problem.initial_rates is None and len(starts) > 1
+    if multi:
+        cap = max(MULTI_START_MIN, round(MULTI_START_MAX * 50 / problem.n_intervals))
+        starts = starts[: min(MULTI_START_MAX, cap)]
     runs = [_Run(ctx, z, w) for z, w in (starts if multi else starts[:1])]
     if multi:
         for iters, keep in MULTI_START:
