@@ -57,6 +57,7 @@ ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
 REL_CHANGE_TOL = 1e-10  # stop when |J_k - J_{k+1}| <= REL_CHANGE_TOL * |J_k|
 LM_INITIAL, LM_MIN, LM_MAX = 1e-3, 1e-12, 1e12  # Levenberg-Marquardt weight (newton)
+LM_RETRIES = 4  # consecutive failed line searches (each raising the LM weight) before an error
 
 
 # --------------------------------------------------------------------------- LQ machinery
@@ -329,6 +330,10 @@ def constrained_direction(
     return None
 
 
+#: Larger condensed systems use the barrier alone (unconstrained step): a dense QP with
+#: ~1200 variables and hundreds of active rows costs ~1 s per solve.
+QP_MAX_VARIABLES = 400
+SINGLE_THREAD_MAX_N = 200  # one BLAS thread up to this horizon (small products)
 QP_NEAR = 0.05  # rows whose slack is below this fraction of their range join the working set
 QP_ROUNDS = 6
 
@@ -454,6 +459,7 @@ class _Run:
         self.done: str | None = None  # stopping message once finished
         self.converged = False
         self.error: PlanningError | None = None
+        self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
 
     @property
     def objective(self) -> float:
@@ -472,23 +478,29 @@ class _Run:
             for i in range(n - 1, 0, -1):
                 mu[i - 1] = d.gz[i] - K[i].T @ d.gw[i] + (A[i] - B[i] @ K[i]).T @ mu[i]
             Hdyn = ctx.hz.lagrangian_hessians(self.z, self.w, mu)
-        M0, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, None, None, Hdyn)
-        Sp = Sm.reshape(n + 1, 8, -1)[:, 6:8, :].reshape(2 * (n + 1), -1)
-        Dlm = Sp.T @ (np.tile(ctx.lm_shape_p, n + 1)[:, None] * Sp) + Tm.T @ (
-            np.tile(ctx.lm_shape_w, n)[:, None] * Tm
-        )
-        while True:
-            M = M0 + self.lm * Dlm
-            if not EXACT_HESSIAN and CLIP_BLOCKS:
-                break  # positive definite by construction
-            try:
-                np.linalg.cholesky(M)
-                break
-            except np.linalg.LinAlgError:
-                self.lm = min(max(self.lm * 10.0, 1e-6), LM_MAX)
-                if self.lm >= LM_MAX:
+        if Hdyn is None and CLIP_BLOCKS:
+            # Positive definite by construction: the LM term goes straight into the system.
+            lm_z = np.zeros(8)
+            lm_z[6:8] = self.lm * ctx.lm_shape_p
+            M, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, lm_z, self.lm * ctx.lm_shape_w)
+        else:
+            M0, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, None, None, Hdyn)
+            Sp = Sm.reshape(n + 1, 8, -1)[:, 6:8, :].reshape(2 * (n + 1), -1)
+            Dlm = Sp.T @ (np.tile(ctx.lm_shape_p, n + 1)[:, None] * Sp) + Tm.T @ (
+                np.tile(ctx.lm_shape_w, n)[:, None] * Tm
+            )
+            while True:  # raise the LM weight until the model is positive definite
+                M = M0 + self.lm * Dlm
+                try:
+                    np.linalg.cholesky(M)
                     break
-        dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm) if CONSTRAINED else None
+                except np.linalg.LinAlgError:
+                    self.lm = min(max(self.lm * 10.0, 1e-6), LM_MAX)
+                    if self.lm >= LM_MAX:
+                        break
+        dv = None
+        if CONSTRAINED and 2 * n <= QP_MAX_VARIABLES:
+            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm)
         if dv is None:
             dv = _pd_solve(M, -g)
         pred = -float(g @ dv + 0.5 * dv @ M @ dv)
@@ -556,6 +568,11 @@ class _Run:
             if abs(dder) <= 1e-8 * max(abs(parts.objective), 1e-300):
                 self._finish(True, "line search at rounding level")
                 return
+            if newton and self.retries < LM_RETRIES:
+                # Shorter, better-modelled steps: raise the LM weight and try again.
+                self.retries += 1
+                self.lm = min(max(self.lm * 100.0, 1e-3), LM_MAX)
+                return
             raise PlanningError(
                 f"pto: the line search cannot decrease J at iteration {it} "
                 f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})"
@@ -567,6 +584,7 @@ class _Run:
                 self.lm = max(self.lm / 4.0, LM_MIN)
             elif not (gamma >= 0.999 and rho > 0.25):
                 self.lm = min(self.lm * (4.0 if gamma < 0.1 else 2.0), LM_MAX)
+        self.retries = 0
         J_old = parts.objective
         self.z, self.w, self.parts = accepted
         self.history.append(_record(it, self.parts, gamma, dder))
@@ -605,6 +623,8 @@ def solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRes
     """
     from fishexp.planner._blas import single_thread
 
+    if problem.n_intervals > SINGLE_THREAD_MAX_N:  # big dense products: threads pay off
+        return _solve_pto(problem, callback)
     with single_thread():
         return _solve_pto(problem, callback)
 
