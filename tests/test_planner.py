@@ -120,6 +120,10 @@ def test_direct_satisfies_hard_bounds() -> None:
     assert r.objective < r.history[0]["objective"]
     assert reintegration_error(p, r) < 5e-4
     assert r.build_time_s >= 0.0 and r.method == "direct"
+    # Every IPOPT iteration carries its E and control effort (iteration callback).
+    assert len(r.history) == r.iterations + 1 > 2
+    for h in r.history:
+        assert np.isfinite(h["ergodic_metric"]) and np.isfinite(h["control_effort"])
 
 
 def test_plan_metrics_violations() -> None:

@@ -39,6 +39,47 @@ def _trapezoid(n_samples: int) -> np.ndarray:
     return np.asarray(trapezoid_weights(n_samples, 1.0), dtype=float)
 
 
+def _iterate_recorder(nx: int, ng: int, npar: int) -> Any:
+    """An IPOPT ``iteration_callback`` storing every primal iterate (``.iterates``)."""
+    import casadi as ca
+
+    class _Recorder(ca.Callback):
+        def __init__(self) -> None:
+            ca.Callback.__init__(self)
+            self.iterates: list[np.ndarray] = []
+            self.construct("plan_direct_iterates", {})
+
+        def get_n_in(self) -> int:
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self) -> int:
+            return 1
+
+        def get_name_in(self, i: int) -> str:
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i: int) -> str:
+            return "ret"
+
+        def get_sparsity_in(self, i: int) -> Any:
+            n = ca.nlpsol_out(i)
+            if n in ("f",):
+                return ca.Sparsity.dense(1, 1)
+            if n in ("x", "lam_x"):
+                return ca.Sparsity.dense(nx, 1)
+            if n in ("g", "lam_g"):
+                return ca.Sparsity.dense(ng, 1)
+            if n == "lam_p":
+                return ca.Sparsity.dense(npar, 1)
+            return ca.Sparsity(0, 0)
+
+        def eval(self, arg: list[Any]) -> list[Any]:
+            self.iterates.append(np.asarray(arg[0]).ravel().copy())
+            return [0]
+
+    return _Recorder()
+
+
 def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     import casadi as ca
 
@@ -65,7 +106,10 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     x = ca.veccat(Z, W)
     p = ca.veccat(phi, qR)
     nlp = {"x": x, "p": p, "f": J, "g": ca.vec(gaps)}
+    recorder = _iterate_recorder(x.numel(), gaps.numel(), p.numel())
     opts = {
+        "iteration_callback": recorder,
+        "show_eval_warnings": False,  # NaN at rejected IPOPT trial points is routine
         "ipopt.print_level": 0,
         "print_time": False,
         "ipopt.linear_solver": "mumps",
@@ -73,11 +117,12 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
         "ipopt.max_iter": int(max_iter),
         "ipopt.sb": "yes",
     }
-    return ca.nlpsol("plan_direct", "ipopt", nlp, opts)
+    return ca.nlpsol("plan_direct", "ipopt", nlp, opts), recorder
 
 
-def _solver(problem: PlanProblem) -> tuple[Any, float]:
-    """Cached NLP solver for this problem shape, and the time it took to build (0 if cached)."""
+def _solver(problem: PlanProblem) -> tuple[tuple[Any, Any], float]:
+    """Cached NLP solver for this problem shape with its iterate recorder, and the time it took
+    to build (0 if cached)."""
     tol = min(max(problem.tolerance, 1e-10), 1e-6)
     key = (
         problem.model, problem.inputs, float(problem.dt), int(problem.substeps),
@@ -96,15 +141,16 @@ def solve_direct(
 ) -> PlanResult:
     """Solve the transcribed problem with IPOPT, warm-started from PTO's initial guess.
 
-    ``history`` holds IPOPT's per-iteration objective (without barrier: hard bounds) and primal
-    step; ``ergodic_metric``/``control_effort`` are only evaluated for the initial guess and
-    the final iterate (NaN in between), and ``dir_derivative`` is NaN (IPOPT has none).
+    ``history`` holds IPOPT's per-iteration objective (without barrier: hard bounds), primal
+    step, and ``ergodic_metric``/``control_effort`` of each iterate (recorded through IPOPT's
+    iteration callback; the iterates need not satisfy the dynamics before convergence);
+    ``dir_derivative`` is NaN (IPOPT has none).
     ``callback`` receives the records after the solve.
     """
     from fishexp.planner.pto import initial_guess
 
     t_build = time.perf_counter()
-    solver, _ = _solver(problem)
+    (solver, recorder), _ = _solver(problem)
     hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, problem.n_intervals)
     build = time.perf_counter() - t_build  # ~0 when both were cached
 
@@ -127,6 +173,7 @@ def solve_direct(
     x0 = np.concatenate([z_init.ravel(), w_init.ravel()])
     p = np.concatenate([problem.phi.ravel(order="F"), [problem.ergodic_weight],
                         problem.control_weight.ravel(order="F")])
+    recorder.iterates = []
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=p)
     stats = solver.stats()
     xs = np.asarray(sol["x"]).ravel()
@@ -142,10 +189,19 @@ def solve_direct(
     }]
     its = stats.get("iterations", {})
     objs, steps = its.get("obj", []), its.get("alpha_pr", [])
+    iterates = recorder.iterates
+    recorder.iterates = []
     for i in range(1, len(objs)):
+        E = effort = float("nan")
+        if i < len(iterates) and len(objs) == len(iterates):
+            zi = iterates[i][: 8 * (n + 1)].reshape(n + 1, 8)
+            wi = iterates[i][8 * (n + 1):].reshape(n, 2)
+            E = float(problem.basis.metric(zi[:, 3], zi[:, 4], problem.phi, problem.dt))
+            effort = 0.5 * problem.dt * float(
+                np.einsum("ij,jk,ik->", wi, problem.control_weight, wi))
         history.append({
-            "iteration": i, "objective": float(objs[i]), "ergodic_metric": float("nan"),
-            "control_effort": float("nan"), "step": float(steps[i]),
+            "iteration": i, "objective": float(objs[i]), "ergodic_metric": E,
+            "control_effort": effort, "step": float(steps[i]),
             "dir_derivative": float("nan"),
         })
     if len(history) > 1:
