@@ -1,0 +1,225 @@
+"""Planner benchmarks (issue goal 2): methods side by side, and cost growth in K and N.
+
+Every solve goes through the public API: ``fishexp.config.load_spec`` ->
+``fishexp.build.plan_problem`` -> ``dataclasses.replace(problem, descent=..., max_iterations=...)``
+-> ``fishexp.planner.solve(problem, method, callback)``.
+
+Timing of iterations: the callback stamps ``time.perf_counter()`` on every record. PTO calls it
+live, once per iteration, so the stamps are real. ``direct`` (IPOPT) hands its records over only
+after the solve, so its per-iteration times are *interpolated* uniformly over the measured solve
+time (IPOPT iterations of one problem cost about the same); such figures are flagged
+``interpolated``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from common import EXPERIMENTS, loglog_slope, median, stats
+
+METHODS: dict[str, tuple[str, str]] = {
+    # benchmark name -> (fishexp method, descent metric)
+    "pto_newton": ("pto", "newton"),
+    # pto/newton from the single best initial guess (initial_rates given: no multi-start)
+    "pto_newton_1start": ("pto", "newton1"),
+    "pto_riccati": ("pto", "riccati"),
+    "direct": ("direct", "newton"),
+}
+
+
+#: Callback gaps below this are records delivered in a burst, not iterations.
+BURST_S = 5e-5
+
+
+def single_start(problem: Any) -> Any:
+    """pto/newton without multi-start: the best initial guess passed as ``initial_rates``."""
+    from fishexp.planner.dynamics import horizon
+    from fishexp.planner.pto import initial_guess
+
+    p = dataclasses.replace(problem, descent="newton", initial_rates=None)
+    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
+    _, w = initial_guess(p, hz)
+    return dataclasses.replace(p, initial_rates=w)
+
+
+def problem_for(spec_path: Path, overrides: list[str] | None = None) -> Any:
+    from fishexp.build import plan_problem
+    from fishexp.config import load_spec
+
+    return plan_problem(load_spec(spec_path, overrides or []))
+
+
+def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | None = None) -> dict[str, Any]:
+    """One solve with a timestamp per callback record."""
+    from fishexp.planner import PlanningError, solve
+
+    if descent == "newton1":
+        p = single_start(problem)
+    else:
+        p = dataclasses.replace(problem, descent=descent)
+    if max_iterations is not None:
+        p = dataclasses.replace(p, max_iterations=int(max_iterations))
+    stamps: list[float] = []
+    t_call = time.perf_counter()
+    error = None
+    try:
+        r = solve(p, method, lambda rec: stamps.append(time.perf_counter()))
+    except PlanningError as exc:  # record the failure, keep benchmarking
+        r, error = exc.result, str(exc)
+    wall = time.perf_counter() - t_call
+    if r is None:
+        return {"wall_s": wall, "error": error}
+    objs = [float(h["objective"]) for h in r.history]
+    if method == "pto":
+        # Time from the start of the iterations (build excluded) to each record.
+        t_hist = [s - t_call - r.build_time_s for s in stamps]
+        interpolated = False
+    else:
+        n = max(len(objs) - 1, 1)
+        t_hist = [r.solve_time_s * i / n for i in range(len(objs))]
+        interpolated = True
+    # Multi-start PTO reports the winner's early records in one burst after the selection; those
+    # gaps (microseconds) are not iterations and are left out of the per-iteration time.
+    iter_times = [b - a for a, b in itertools.pairwise(t_hist) if b - a > BURST_S]
+    return {
+        "wall_s": wall, "solve_s": r.solve_time_s, "build_s": r.build_time_s,
+        "iterations": r.iterations, "objective": r.objective, "E": r.ergodic_metric,
+        "control_effort": r.control_effort, "barrier": r.barrier, "converged": r.converged,
+        "message": r.message, "error": error, "max_iterations": p.max_iterations,
+        "history_objective": objs, "history_t_s": t_hist, "interpolated": interpolated,
+        "live_iterations": len(iter_times),
+        "iteration_time_median_s": median(iter_times) if not interpolated else (
+            r.solve_time_s / r.iterations if r.iterations else None),
+        "ms_per_iteration": 1e3 * r.solve_time_s / r.iterations if r.iterations else None,
+    }
+
+
+def time_to_within(run: dict[str, Any], best: float, rel: float = 0.01) -> float | None:
+    """First time after which the objective stays within ``rel`` of ``best`` (``None``: never).
+
+    "Stays" matters for IPOPT, whose intermediate iterates are infeasible and can score below the
+    feasible optimum; PTO iterates are feasible and monotone, so there it is the first time."""
+    objs, ts = run.get("history_objective") or [], run.get("history_t_s") or []
+    thr = best + rel * abs(best)
+    idx = None
+    for i in range(len(objs) - 1, -1, -1):
+        if math.isfinite(objs[i]) and objs[i] <= thr:
+            idx = i
+        else:
+            break
+    return None if idx is None else float(ts[idx])
+
+
+def bench_methods(
+    name: str, spec_path: Path, reps: dict[str, int], caps: dict[str, int | None],
+    overrides: list[str] | None = None, log: Any = print,
+) -> dict[str, Any]:
+    """Each method on one problem: a warm-up solve (its build time is the reported build), then
+    ``reps`` timed solves; medians over them."""
+    problem = problem_for(spec_path, overrides)
+    out: dict[str, Any] = {"problem": name, "spec": str(spec_path.relative_to(EXPERIMENTS.parent)),
+                           "N": problem.n_intervals, "K": problem.basis.K, "dt": problem.dt,
+                           "methods": {}}
+    for bench_name, (method, descent) in METHODS.items():
+        n_rep = reps.get(bench_name, 1)
+        if n_rep <= 0:
+            continue
+        cap = caps.get(bench_name)
+        # Warm-up: pays the one-off builds (CasADi functions, direct's NLP) and imports. For the
+        # expensive physical solves it is a 2-iteration solve of the same shape (the direct NLP
+        # is cached per max_iterations, so its warm-up uses the same cap).
+        t0 = time.perf_counter()
+        if method == "direct" and problem.n_intervals > 200:
+            warm = _direct_build_only(problem, cap)  # a capped solve would double a long run
+        else:
+            warm = timed_solve(problem, method, descent, 2 if problem.n_intervals > 200 else cap)
+        log(f"  plan {name:8s} {bench_name:11s} warm-up {time.perf_counter() - t0:6.2f} s")
+        runs = []
+        for i in range(n_rep):
+            r = timed_solve(problem, method, descent, cap)
+            log(f"  plan {name:8s} {bench_name:11s} rep {i + 1}/{n_rep}  {r['wall_s']:7.2f} s  "
+                f"it {r.get('iterations')}  J {r.get('objective', float('nan')):.5g}")
+            runs.append(r)
+        out["methods"][bench_name] = {"warmup": _strip(warm), "runs": runs, "capped_at": cap,
+                                      "first_build_s": warm.get("build_s")}
+    # Best objective found by any method, any run, any iterate that is a final answer.
+    finals = [r["objective"] for m in out["methods"].values() for r in m["runs"]
+              if r.get("objective") is not None and math.isfinite(r["objective"])]
+    best = min(finals) if finals else math.nan
+    out["best_objective"] = best
+    for m in out["methods"].values():
+        runs = m["runs"]
+        m["summary"] = {
+            "wall_s": median(r["wall_s"] for r in runs),
+            "solve_s": median(r.get("solve_s") for r in runs),
+            "solve_s_stats": stats(r.get("solve_s") for r in runs),
+            "build_s": m["first_build_s"],
+            "iterations": median(r.get("iterations") for r in runs),
+            "objective": median(r.get("objective") for r in runs),
+            "E": median(r.get("E") for r in runs),
+            "converged": all(bool(r.get("converged")) for r in runs),
+            "message": runs[-1].get("message"),
+            "ms_per_iteration": median(r.get("ms_per_iteration") for r in runs),
+            "iteration_time_median_s": median(r.get("iteration_time_median_s") for r in runs),
+            "time_to_1pct_s": median(time_to_within(r, best) for r in runs),
+            "reached_1pct": any(time_to_within(r, best) is not None for r in runs),
+            "interpolated": runs[0].get("interpolated", False),
+            "reps": len(runs),
+            "capped_at": m["capped_at"],
+        }
+        for r in runs:  # keep the JSON small: histories of the first run only
+            if r is not runs[0]:
+                r.pop("history_objective", None)
+                r.pop("history_t_s", None)
+    return out
+
+
+def _direct_build_only(problem: Any, cap: int | None) -> dict[str, Any]:
+    from fishexp.planner import direct
+
+    p = problem if cap is None else dataclasses.replace(problem, max_iterations=int(cap))
+    t0 = time.perf_counter()
+    direct._solver(p)  # private: builds (and caches) the NLP of this shape
+    return {"build_s": time.perf_counter() - t0, "build_only": True}
+
+
+def _strip(r: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in r.items() if not k.startswith("history")}
+
+
+def bench_growth(
+    spec_path: Path, harmonics: list[int], samples: list[int], max_iterations: int, log: Any = print,
+) -> dict[str, Any]:
+    """pto/newton per-iteration time on the paper problem over K x N (N = samples, dt fixed).
+
+    Single start (see :func:`single_start`), so that every callback is one live iteration."""
+    from fishexp.config import load_spec
+
+    dt = load_spec(spec_path).plan.dt
+    grid: list[dict[str, Any]] = []
+    # Warm-up on the smallest shape.
+    timed_solve(problem_for(spec_path, [f"plan.harmonics={harmonics[0]}",
+                                        f"plan.horizon={samples[0] * dt!r}"]), "pto", "newton1", 2)
+    for K in harmonics:
+        for N in samples:
+            pr = problem_for(spec_path, [f"plan.harmonics={K}", f"plan.horizon={round(N * dt, 10)!r}"])
+            r = timed_solve(pr, "pto", "newton1", max_iterations)
+            cell = {"K": K, "N": N, "iterations": r.get("iterations"), "solve_s": r.get("solve_s"),
+                    "iteration_s": r.get("iteration_time_median_s"), "build_s": r.get("build_s"),
+                    "objective": r.get("objective"), "error": r.get("error")}
+            log(f"  growth K={K:3d} N={N:4d}  {1e3 * (cell['iteration_s'] or math.nan):8.2f} ms/it  "
+                f"({cell['iterations']} it)")
+            grid.append(cell)
+    slopes_n = {str(K): loglog_slope([c["N"] for c in grid if c["K"] == K],
+                                     [c["iteration_s"] for c in grid if c["K"] == K]) for K in harmonics}
+    slopes_k = {str(N): loglog_slope([c["K"] for c in grid if c["N"] == N],
+                                     [c["iteration_s"] for c in grid if c["N"] == N]) for N in samples}
+    return {"dt": dt, "max_iterations": max_iterations, "harmonics": harmonics, "samples": samples,
+            "grid": grid, "slope_vs_N": slopes_n, "slope_vs_K": slopes_k,
+            "slope_vs_N_median": median(v for v in slopes_n.values() if v is not None),
+            "slope_vs_K_median": median(v for v in slopes_k.values() if v is not None)}

@@ -1,0 +1,438 @@
+"""fishexp benchmarks: the single entry point (``make bench`` runs it).
+
+    .venv/bin/python benchmarks/run.py [--quick] [--out PATH] [--only plan,growth,nmpc,dompc,pipeline]
+
+Prints rich tables and writes one JSON file (default ``results/bench-<YYYYmmdd-HHMMSS>.json``).
+See ``benchmarks/README.md`` for what every figure means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import EXPERIMENTS, ROOT, fmt, machine, ms, pin_threads
+
+pin_threads()  # before numpy / casadi are imported
+
+SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline")
+
+#: Repetition counts. Full: ~15 min on the 2-core machine; quick: ~3 min.
+PROFILES: dict[str, dict[str, Any]] = {
+    "full": {
+        "plan_reps": {"paper": {"pto_newton": 5, "pto_newton_1start": 5, "pto_riccati": 5, "direct": 3},
+                      "physical": {"pto_newton": 1, "pto_newton_1start": 1, "pto_riccati": 3,
+                                   "direct": 0}},
+        # Physical pto/newton costs seconds per iteration at N = 600: capped to fit the 20 min.
+        "plan_caps": {"paper": {}, "physical": {"pto_newton": 15, "pto_newton_1start": 15,
+                                                "direct": 30}},
+        "direct_build_samples": [50, 100, 200],
+        "growth_K": [5, 10, 20, 40], "growth_N": [25, 50, 100, 200], "growth_iters": 10,
+        "nmpc_duration": 120.0, "nmpc_warmup": 10.0, "nmpc_reps": 3,
+        "pipeline_reps": 3,
+    },
+    "quick": {
+        "plan_reps": {"paper": {"pto_newton": 2, "pto_newton_1start": 2, "pto_riccati": 2, "direct": 1},
+                      "physical": {"pto_newton": 1, "pto_newton_1start": 1, "pto_riccati": 1,
+                                   "direct": 0}},
+        "plan_caps": {"paper": {}, "physical": {"pto_newton": 3, "pto_newton_1start": 3, "pto_riccati": 20,
+                                                "direct": 10}},
+        "direct_build_samples": [],
+        "growth_K": [5, 20], "growth_N": [25, 50, 100], "growth_iters": 5,
+        "nmpc_duration": 30.0, "nmpc_warmup": 5.0, "nmpc_reps": 1,
+        "pipeline_reps": 1,
+    },
+}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------------------- sections
+def run_plan(prof: dict[str, Any]) -> dict[str, Any]:
+    import bench_plan
+
+    out: dict[str, Any] = {}
+    for name in ("paper", "physical"):
+        reps = prof["plan_reps"][name]
+        out[name] = bench_plan.bench_methods(name, EXPERIMENTS / f"{name}.yaml", reps,
+                                             prof["plan_caps"][name], log=log)
+        if name == "physical" and reps.get("direct", 0) == 0:
+            out[name]["methods"]["direct"] = {"skipped": (
+                "direct on the physical problem (N = 600) is not run: building its IPOPT NLP "
+                "alone grows ~N^3.5 (CasADi star colouring of the dense ergodic Hessian, see "
+                "direct_build); run it with --direct-physical")}
+    if prof["direct_build_samples"]:
+        out["direct_build"] = direct_build_scaling(prof["direct_build_samples"])
+    return out
+
+
+def direct_build_scaling(samples: list[int]) -> dict[str, Any]:
+    """Build time of the direct NLP on the physical problem for shorter horizons (dt fixed)."""
+    import dataclasses
+
+    import bench_plan
+    from common import loglog_slope
+
+    from fishexp.planner import direct
+
+    rows = []
+    for n in samples:
+        pr = bench_plan.problem_for(EXPERIMENTS / "physical.yaml", [f"plan.horizon={n * 0.5!r}"])
+        pr = dataclasses.replace(pr, max_iterations=3)
+        direct._NLP_CACHE.clear()  # private: force the build
+        t0 = time.perf_counter()
+        direct._solver(pr)
+        rows.append({"N": n, "build_s": time.perf_counter() - t0})
+        log(f"  direct NLP build, physical N={n}: {rows[-1]['build_s']:.2f} s")
+    slope = loglog_slope([r["N"] for r in rows], [r["build_s"] for r in rows])
+    # Extrapolate from the last two points (the smallest is dominated by fixed costs).
+    a, b = rows[-2], rows[-1]
+    local = math.log(b["build_s"] / a["build_s"]) / math.log(b["N"] / a["N"]) if len(rows) > 1 else None
+    est = b["build_s"] * (600 / b["N"]) ** local if local else None
+    return {"rows": rows, "slope": slope, "local_slope": local, "estimated_build_s_N600": est}
+
+
+def run_growth(prof: dict[str, Any]) -> dict[str, Any]:
+    import bench_plan
+
+    return bench_plan.bench_growth(EXPERIMENTS / "paper.yaml", prof["growth_K"], prof["growth_N"],
+                                   prof["growth_iters"], log=log)
+
+
+def run_nmpc(prof: dict[str, Any], cache_dir: Path | None, configs: list[str] | None) -> dict[str, Any]:
+    import bench_nmpc
+
+    sel = tuple(c for c in bench_nmpc.CONFIGS if configs is None or c[0] in configs)
+    return bench_nmpc.bench_fishexp(prof["nmpc_duration"], prof["nmpc_warmup"], prof["nmpc_reps"],
+                                    cache_dir, sel, log=log)
+
+
+def run_dompc(prof: dict[str, Any]) -> dict[str, Any]:
+    import bench_nmpc
+
+    return bench_nmpc.bench_dompc(prof["nmpc_duration"], prof["nmpc_warmup"], prof["nmpc_reps"], log=log)
+
+
+def run_pipeline(prof: dict[str, Any]) -> dict[str, Any]:
+    import bench_pipeline
+
+    return bench_pipeline.bench_pipeline(prof["pipeline_reps"], log=log)
+
+
+# ----------------------------------------------------------------------------- keys and goals
+def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
+    """The stable keys of the issue (``nmpc.<solver>_median_s``, ``plan.<problem>.<method>_s``...)."""
+    k: dict[str, Any] = {}
+    plan = res.get("plan", {})
+    for prob in ("paper", "physical"):
+        for meth, m in plan.get(prob, {}).get("methods", {}).items():
+            s = m.get("summary")
+            if not s:
+                continue
+            for suffix, key in (("_s", "solve_s"), ("_objective", "objective"), ("_E", "ergodic"),
+                                ("_iterations", "iterations"), ("_ms_per_iteration", "ms_per_iteration"),
+                                ("_time_to_1pct_s", "time_to_1pct_s"), ("_build_s", "build_s")):
+                val = s.get("E") if key == "ergodic" else s.get(key)
+                k[f"plan.{prob}.{meth}{suffix}"] = val
+                if prob == "paper":
+                    k[f"plan.{meth}{suffix}"] = val
+    g = res.get("growth")
+    if g:
+        k["plan.growth.slope_vs_N"] = g["slope_vs_N_median"]
+        k["plan.growth.slope_vs_K"] = g["slope_vs_K_median"]
+    nm = res.get("nmpc", {})
+    best = None
+    for name, e in nm.items():
+        if not isinstance(e, dict) or "median_s" not in e:
+            continue
+        for fld in ("median_s", "p95_s", "max_s", "rmse", "failures", "iterations_median",
+                    "first_build_s", "compile_s", "cached_build_s"):
+            if fld in e:
+                k[f"nmpc.{name}_{fld}"] = e[fld]
+        if e.get("median_s") is not None and (best is None or e["median_s"] < nm[best]["median_s"]):
+            best = name
+    d = res.get("dompc", {})
+    if "median_s" in d:
+        for fld in ("median_s", "p95_s", "max_s", "rmse", "failures", "iterations_median", "first_build_s"):
+            k[f"nmpc.dompc_{fld}"] = d[fld]
+        k["nmpc.dompc_version"] = d.get("version")
+    if best is not None:
+        k["nmpc.fastest"] = best
+        k["nmpc.fastest_median_s"] = nm[best]["median_s"]
+        k["nmpc.fastest_rmse"] = nm[best]["rmse"]
+    p = res.get("pipeline")
+    if p:
+        for name, v in p["split"].items():
+            k[f"pipeline.{name}"] = v
+        k["pipeline.import_fishexp_cli_s"] = p["startup"]["import_fishexp_cli"]["median_s"]
+        k["pipeline.fishexp_help_s"] = p["startup"]["fishexp_help"]["median_s"]
+        k["pipeline.real_time_factor"] = p["real_time_factor"]
+    return k
+
+
+def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
+    out = []
+
+    def add(name: str, measured: Any, target: str, met: bool | None, note: str = "") -> None:
+        out.append({"goal": name, "measured": measured, "target": target, "met": met, "note": note})
+
+    fast, dm = k.get("nmpc.fastest_median_s"), k.get("nmpc.dompc_median_s")
+    if fast is not None and dm is not None:
+        ratio = dm / fast
+        rm_ok = k["nmpc.fastest_rmse"] <= 1.02 * k["nmpc.dompc_rmse"]
+        add("fastest fishexp NMPC vs do-mpc median", f"{ratio:.1f}x ({k['nmpc.fastest']}), RMSE "
+            f"{100 * k['nmpc.fastest_rmse']:.2f} vs {100 * k['nmpc.dompc_rmse']:.2f} cm",
+            ">= 20x, RMSE no worse (<= +2%)", ratio >= 20 and rm_ok,
+            "" if rm_ok else "speed met but RMSE worse" if ratio >= 20 else "")
+    rti = [v for v in (k.get("nmpc.rti_median_s"), k.get("nmpc.rti_jit_median_s")) if v is not None]
+    if rti:
+        add("rti median step", f"{1e3 * min(rti):.3f} ms", "<= 1 ms", min(rti) <= 1e-3,
+            f"{min(rti) / 1e-3:.2f}x the target" if min(rti) > 1e-3 else "")
+    pn = k.get("plan.paper.pto_newton_s")
+    if pn is not None:
+        add("paper plan, pto/newton", f"{pn:.3f} s", "< 0.5 s", pn < 0.5,
+            f"{pn / 0.5:.2f}x the target" if pn >= 0.5 else "")
+    sl = k.get("plan.growth.slope_vs_N")
+    if sl is not None:
+        add("cost growth in N (time/iteration, log-log slope)", f"{sl:.2f}", "~1 (<= 1.3)", sl <= 1.3)
+    return out
+
+
+# ----------------------------------------------------------------------------- tables
+def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
+    from rich.table import Table
+
+    mc = res["machine"]
+    console.print(f"[bold]fishexp benchmarks[/bold]  {res['profile']}  {res['started']}  "
+                  f"{mc.get('cpu_model', '?')}, {mc.get('cpus')} CPUs  commit {mc.get('git_commit')}"
+                  f"{' (fishexp/ modified)' if mc.get('fishexp_dirty') else ''}  casadi "
+                  f"{mc.get('casadi_version')}  do-mpc {mc.get('do_mpc_version')}  load "
+                  f"{mc.get('load_average_start')}")
+    for prob in ("paper", "physical"):
+        pr = res.get("plan", {}).get(prob)
+        if not isinstance(pr, dict) or "methods" not in pr:
+            continue
+        t = Table(title=f"Planner: {prob} (N = {pr['N']}, K = {pr['K']}), "
+                        f"best J = {fmt(pr['best_objective'])}")
+        for c in ("method", "reps", "build s", "solve s", "iters", "ms/iter", "live ms/it", "J", "E",
+                  "t to 1% s", "note"):
+            t.add_column(c, justify="right" if c not in ("method", "note") else "left")
+        for meth, m in pr["methods"].items():
+            s = m.get("summary")
+            if not s:
+                t.add_row(meth, "-", "-", "-", "-", "-", "-", "-", "-", "-", m.get("skipped", "")[:60])
+                continue
+            note = []
+            if s["capped_at"]:
+                note.append(f"capped at {s['capped_at']} it")
+            if not s["converged"]:
+                note.append("not converged")
+            if s["interpolated"]:
+                note.append("t interpolated")
+            if not s["reached_1pct"]:
+                note.append("never within 1%")
+            t.add_row(meth, str(s["reps"]), fmt(s["build_s"], 3), fmt(s["solve_s"], 4),
+                      fmt(s["iterations"]), fmt(s["ms_per_iteration"], 3),
+                      ms(s["iteration_time_median_s"], 1), fmt(s["objective"], 5),
+                      fmt(s["E"], 4), fmt(s["time_to_1pct_s"], 3), ", ".join(note))
+        console.print(t)
+    db = res.get("plan", {}).get("direct_build")
+    if db:
+        console.print("direct NLP build on the physical problem: " + ", ".join(
+            f"N={r['N']}: {r['build_s']:.2f} s" for r in db["rows"])
+            + f"; local slope {fmt(db['local_slope'], 3)}, N=600 extrapolated "
+              f"{fmt(db['estimated_build_s_N600'], 3)} s")
+    g = res.get("growth")
+    if g:
+        t = Table(title=f"Cost growth: pto/newton ms per iteration, paper problem, dt = {g['dt']} "
+                        f"(median over <= {g['max_iterations']} iterations)")
+        t.add_column("K \\ N")
+        for n in g["samples"]:
+            t.add_column(str(n), justify="right")
+        t.add_column("slope vs N", justify="right")
+        for K in g["harmonics"]:
+            cells = {c["N"]: c for c in g["grid"] if c["K"] == K}
+            t.add_row(str(K), *[ms(cells[n]["iteration_s"]) if n in cells else "-" for n in g["samples"]],
+                      fmt(g["slope_vs_N"][str(K)], 3))
+        t.add_row("slope vs K", *[fmt(g["slope_vs_K"][str(n)], 3) for n in g["samples"]], "")
+        console.print(t)
+    nm, d = res.get("nmpc"), res.get("dompc")
+    if nm or d:
+        t = Table(title="NMPC: physical preset, Tp = 15 x 1 s, figure-eight reference, "
+                        f"{res['profile_settings']['nmpc_duration']:g} s closed loop x "
+                        f"{res['profile_settings']['nmpc_reps']}")
+        for c in ("solver", "first build s", "compile s", "cached build s", "median ms", "p95 ms",
+                  "max ms", "step wall ms", "iters", "RMSE cm", "late cm", "fails"):
+            t.add_column(c, justify="left" if c == "solver" else "right")
+        rows = [(n, e) for n, e in (nm or {}).items() if isinstance(e, dict) and "first_build_s" in e]
+        if d and "median_s" in d:
+            rows.append((f"do-mpc {d.get('version')}", d))
+        for name, e in rows:
+            if "median_s" not in e:
+                t.add_row(name, fmt(e.get("first_build_wall_s"), 3), "-", "-", e.get("error", "")[:40])
+                continue
+            t.add_row(name, fmt(e.get("first_build_wall_s"), 3), fmt(e.get("compile_s"), 3),
+                      fmt(e.get("cached_build_wall_s"), 3), ms(e["median_s"], 3), ms(e["p95_s"], 3),
+                      ms(e["max_s"], 2), ms(e["step_wall_median_s"], 3), fmt(e["iterations_median"]),
+                      f"{100 * e['rmse']:.2f}", f"{100 * e['rmse_late']:.2f}", str(e["failures"]))
+        console.print(t)
+        if d and "error" in d:
+            console.print(f"do-mpc: {d['error']}")
+    p = res.get("pipeline")
+    if p:
+        t = Table(title="Pipeline: fishexp run experiments/paper.yaml")
+        t.add_column("phase")
+        t.add_column("seconds", justify="right")
+        st, ip, sp = p["startup"], p["in_process"], p.get("subprocess", {})
+        for label, v in (
+            ("python -c pass", st["python_bare"]["median_s"]),
+            ("python -c 'import fishexp.cli'", st["import_fishexp_cli"]["median_s"]),
+            ("fishexp --help", st["fishexp_help"]["median_s"]),
+            ("fishexp run (process wall)", sp.get("wall_median_s")),
+            ("  run.json wall_time_s", sp.get("run_json_wall_median_s")),
+            ("  plan (solve + plan CSVs)", ip["plan_s"]),
+            ("    of which plan.solve_time_s", ip["plan_solve_s"]),
+            ("  track (closed loop + CSVs)", ip["track_s"]),
+            ("    of which NMPC build", ip["track_build_s"]),
+            ("  writing figures", ip["figures_s"]),
+            ("  other (start-up, spec, run dir)", p["split"].get("other_s")),
+        ):
+            t.add_row(label, fmt(v, 4))
+        t.add_row("closed-loop real-time factor", f"{fmt(p['real_time_factor'], 3)}x")
+        console.print(t)
+    gl = res.get("goals", [])
+    if gl:
+        t = Table(title="Goals")
+        for c in ("goal", "measured", "target", "met", "note"):
+            t.add_column(c)
+        for g_ in gl:
+            t.add_row(g_["goal"], g_["measured"], g_["target"],
+                      "[green]yes[/green]" if g_["met"] else "[red]NO[/red]", g_["note"])
+        console.print(t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, help="JSON output (default results/bench-<stamp>.json)")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions and smaller sizes (~3 min)")
+    ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma list of {', '.join(SECTIONS)}")
+    ap.add_argument("--nmpc-configs", default=None,
+                    help="comma list of ipopt,ipopt_jit,fatrop,fatrop_jit,rti,rti_jit (default all)")
+    ap.add_argument("--cache-dir", type=Path, default=None,
+                    help="JIT cache to reuse (default: a fresh temporary one, so compile time is measured)")
+    ap.add_argument("--direct-physical", type=int, default=0, metavar="MAX_ITER",
+                    help="also run direct on the physical problem, capped at MAX_ITER iterations "
+                         "(its NLP build alone takes many minutes)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a profile setting, e.g. --set nmpc_reps=1 (JSON value)")
+    args = ap.parse_args(argv)
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    bad = set(only) - set(SECTIONS)
+    if bad:
+        ap.error(f"unknown sections {sorted(bad)}")
+    profile = "quick" if args.quick else "full"
+    prof = json.loads(json.dumps(PROFILES[profile]))
+    for kv in args.set:
+        key, _, val = kv.partition("=")
+        if key not in prof:
+            ap.error(f"--set: unknown setting {key!r} (one of {sorted(prof)})")
+        prof[key] = json.loads(val)
+    if args.direct_physical:
+        prof["plan_reps"]["physical"]["direct"] = 1
+        prof["plan_caps"]["physical"]["direct"] = args.direct_physical
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = args.out or ROOT / "results" / f"bench-{stamp}.json"
+
+    from rich.console import Console
+
+    console = Console(width=max(160, Console().width))
+    res: dict[str, Any] = {"started": datetime.now().astimezone().isoformat(timespec="seconds"),
+                           "profile": profile, "profile_settings": prof, "sections": only,
+                           "command": " ".join([Path(sys.executable).name, *sys.argv]),
+                           "machine": machine(), "section_wall_s": {}}
+    t_all = time.perf_counter()
+    configs = args.nmpc_configs.split(",") if args.nmpc_configs else None
+    for sec in SECTIONS:
+        if sec not in only:
+            continue
+        log(f"== {sec}")
+        t0 = time.perf_counter()
+        if sec == "plan":
+            res["plan"] = run_plan(prof)
+        elif sec == "growth":
+            res["growth"] = run_growth(prof)
+        elif sec == "nmpc":
+            res["nmpc"] = run_nmpc(prof, args.cache_dir, configs)
+        elif sec == "dompc":
+            res["dompc"] = run_dompc(prof)
+        elif sec == "pipeline":
+            res["pipeline"] = run_pipeline(prof)
+        res["section_wall_s"][sec] = time.perf_counter() - t0
+        _write(out, res)  # partial results survive a crash in a later section
+    res["total_wall_s"] = time.perf_counter() - t_all
+    try:
+        res["machine"]["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        pass
+    keys = flat_keys(res)
+    res["keys"] = keys
+    res["goals"] = goals(keys)
+    # Nested mirror of the flat keys, so that e.g. res["nmpc"]["rti_median_s"] also resolves.
+    for dotted, v in keys.items():
+        head, _, rest = dotted.partition(".")
+        node = res.setdefault(head, {})
+        if "." in rest and head == "plan":
+            prob, _, leaf = rest.partition(".")
+            node = node.setdefault(prob, {})
+            rest = leaf
+        if isinstance(node, dict):
+            node.setdefault(rest, v)
+    _write(out, res)
+    print_tables(res, keys, console)
+    console.print(f"total {res['total_wall_s']:.1f} s; JSON: {out}")
+    return 0
+
+
+def _write(path: Path, res: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_finite(res), indent=1, default=_default, allow_nan=False))
+    tmp.replace(path)
+
+
+def _finite(o: Any) -> Any:
+    """Standard JSON: non-finite floats become null."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {str(k): _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
+
+
+def _default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
