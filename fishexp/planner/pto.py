@@ -174,23 +174,22 @@ def newton_system(
     Sxy = Sb.reshape(2 * (n + 1), m)  # rows X0, Y0, X1, Y1, ... as the Hessian
     Tm = T.reshape(m, m)
     Sm = S.reshape(8 * (n + 1), m)
-    GS = d.hess_gn @ Sxy
-    M = GS.T @ GS
-    # Per-sample blocks (clipped PSD) as one low-rank product: blocks = L L^T.
-    Lp, Ln = _split_factor(d.hess_blocks)  # (N+1, 2, 2) each: blocks = Lp Lp^T - Ln Ln^T
-    LS = np.einsum("iba,ibm->iam", Lp, Sb).reshape(2 * (n + 1), m)
-    M += LS.T @ LS
-    if not CLIP_BLOCKS:
-        LS = np.einsum("iba,ibm->iam", Ln, Sb).reshape(2 * (n + 1), m)
-        M -= LS.T @ LS
+    # Every PSD term as rows of one tall factor X (M = X^T X, one symmetric product):
+    # the Gauss-Newton rows, per-sample state blocks (ergodic 2x2 on X, Y clipped PSD +
+    # diagonal barrier/LM) and per-interval rate blocks (dt R + barrier + LM).
     hz = d.hz_diag.copy()
     if lm_z is not None:
         hz += lm_z
-    hz = hz.reshape(-1)
-    act = np.flatnonzero(hz)
-    if act.size:
-        Sa = Sm[act]
-        M += Sa.T @ (hz[act, None] * Sa)
+    cols = sorted({3, 4, *np.flatnonzero(np.any(hz != 0.0, axis=0)).tolist()})
+    k = len(cols)
+    Q = np.zeros((n + 1, k, k))
+    ix, iy = cols.index(3), cols.index(4)
+    if CLIP_BLOCKS:
+        Q[:, [ix, ix, iy, iy], [ix, iy, ix, iy]] = d.hess_blocks.reshape(n + 1, 4)
+    Q[:, np.arange(k), np.arange(k)] += hz[:, cols]
+    lam, V = np.linalg.eigh(Q)
+    Fq = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # Q = Fq Fq^T (blocks PSD-clipped)
+    FS = np.einsum("iba,ibm->iam", Fq, S[:, cols, :]).reshape(k * (n + 1), m)
     Hw = np.zeros((n, 2, 2))
     Hw[:] = Rd
     Hw[:, 0, 0] += d.hw_diag[:, 0]
@@ -198,8 +197,16 @@ def newton_system(
     if lm_w is not None:
         Hw[:, 0, 0] += lm_w[0]
         Hw[:, 1, 1] += lm_w[1]
-    HwT = np.einsum("ijk,ikm->ijm", Hw, T).reshape(m, m)
-    M += Tm.T @ HwT
+    Cw = np.linalg.cholesky(0.5 * (Hw + np.swapaxes(Hw, 1, 2)))
+    CT = np.einsum("iba,ibm->iam", Cw, T).reshape(m, m)
+    X = np.concatenate([d.hess_gn @ Sxy, FS, CT], axis=0)
+    M = X.T @ X
+    if not CLIP_BLOCKS:  # the exact (indefinite) blocks
+        Lp, Ln = _split_factor(d.hess_blocks)
+        LS = np.einsum("iba,ibm->iam", Lp, Sb).reshape(2 * (n + 1), m)
+        M += LS.T @ LS
+        LS = np.einsum("iba,ibm->iam", Ln, Sb).reshape(2 * (n + 1), m)
+        M -= LS.T @ LS
     if Hdyn is not None:
         # Second-order dynamics term of the Lagrangian Hessian (exact Newton on J o P).
         ZT = np.concatenate([S[:-1], T], axis=1)  # (N, 10, m)
@@ -338,20 +345,28 @@ QP_NEAR = 0.05  # rows whose slack is below this fraction of their range join th
 QP_ROUNDS = 6
 
 
-def _pd_solve(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve with a Cholesky factorisation, adding a growing diagonal shift if ``M`` is not
-    numerically positive definite (it is in exact arithmetic: ``T^T R T`` with ``T`` unit
-    lower triangular)."""
+def _pd_solve(M: np.ndarray, rhs: np.ndarray, assume_pd: bool = False) -> np.ndarray:
+    """Solve ``M x = rhs`` for a (numerically) positive definite ``M``, adding a growing
+    diagonal shift until a Cholesky factorisation succeeds. ``assume_pd`` (``M`` is PD by
+    construction) tries a plain LU solve first. numpy has no triangular solve, so the
+    factorisation only certifies definiteness; the solve is one LU."""
+    if assume_pd:
+        try:
+            x = np.linalg.solve(M, rhs)
+            if np.all(np.isfinite(x)) and float(x @ rhs) > 0.0:
+                return x
+        except np.linalg.LinAlgError:
+            pass
     scale = max(float(np.max(np.abs(np.diag(M)))), 1e-300)
     shift = 0.0
     for _ in range(12):
+        Ms = M + shift * np.eye(M.shape[0])
         try:
-            L = np.linalg.cholesky(M + shift * np.eye(M.shape[0]))
+            np.linalg.cholesky(Ms)
         except np.linalg.LinAlgError:
             shift = max(10.0 * shift, 1e-12 * scale)
             continue
-        y = np.linalg.solve(L, rhs)
-        return np.linalg.solve(L.T, y)
+        return np.linalg.solve(Ms, rhs)
     raise PlanningError("pto: the condensed Newton matrix could not be made positive definite")
 
 
@@ -502,7 +517,7 @@ class _Run:
         if CONSTRAINED and 2 * n <= QP_MAX_VARIABLES:
             dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm)
         if dv is None:
-            dv = _pd_solve(M, -g)
+            dv = _pd_solve(M, -g, assume_pd=Hdyn is None and CLIP_BLOCKS)
         pred = -float(g @ dv + 0.5 * dv @ M @ dv)
         return (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2), pred
 
@@ -588,7 +603,7 @@ class _Run:
         J_old = parts.objective
         self.z, self.w, self.parts = accepted
         self.history.append(_record(it, self.parts, gamma, dder))
-        if abs(J_old - self.parts.objective) <= REL_CHANGE_TOL * abs(J_old):
+        if gamma >= 0.999 and abs(J_old - self.parts.objective) <= REL_CHANGE_TOL * abs(J_old):
             self._finish(True, "relative objective change below 1e-10")
 
 
