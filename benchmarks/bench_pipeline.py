@@ -6,9 +6,10 @@ Two measurements side by side:
   (process start to exit), with its ``run.json`` wall time and ``metrics.json`` plan/track solve
   times; start-up is measured separately as ``python -c "import fishexp.cli"`` and
   ``fishexp --help``.
-* **in-process phases**: the same steps as ``fishexp.commands.run_spec`` called one by one
-  (``run_plan``, ``run_track``, ``report.draw``) with a stopwatch around each, so that plan,
-  track and writing (CSV + figures) are split exactly.
+* **phases**: the same steps as ``fishexp.commands.run_spec`` called one by one (imports,
+  ``run_plan``, ``run_track``, ``report.draw``) with a stopwatch around each, in a fresh process
+  per repetition (cold, as the CLI is), so that start-up, plan, track and figures are split
+  exactly. CSV writing is inside plan and track (``run_plan`` / ``run_track`` write them).
 
 The closed loop's real-time factor is simulated seconds / wall seconds of the track phase.
 """
@@ -25,7 +26,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common import EXPERIMENTS, ROOT, median, stats
+_T_MODULE = time.perf_counter()  # child mode: imports (numpy via common, fishexp) timed from here
+
+from common import EXPERIMENTS, ROOT, median, stats  # noqa: E402
 
 SPEC = EXPERIMENTS / "paper.yaml"
 
@@ -87,45 +90,63 @@ def subprocess_runs(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
             "run_json_wall_median_s": median(r.get("run_json_wall_s") for r in runs)}
 
 
-def in_process(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
+def _phases(work: Path) -> dict[str, Any]:
+    """One cold ``fishexp run``, phase by phase (runs in a fresh child process)."""
+    t = {}
+    t0 = _T_MODULE if __name__ == "__main__" else time.perf_counter()
     from fishexp import build, commands, report
     from fishexp.config import load_spec
     from fishexp.results import read_csv
 
+    t["import_s"] = time.perf_counter() - t0  # numpy (via common), fishexp, casadi, matplotlib
+    t1 = time.perf_counter()
+    spec = load_spec(SPEC)
+    pp, tp = build.plan_problem(spec), build.track_problem(spec)
+    run = commands.open_run(spec, work, "run", ["bench"])
+    t["setup_s"] = time.perf_counter() - t1
+    with run.running("run", ["bench"], spec.seed):
+        t1 = time.perf_counter()
+        plan_m = commands.run_plan(spec, pp, run, lambda _: None)
+        t["plan_s"] = time.perf_counter() - t1
+        cols = read_csv(run.file("plan.csv"))
+        t1 = time.perf_counter()
+        track_m = commands.run_track(spec, tp, cols, run, True)
+        t["track_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        report.draw(run.path)
+        t["figures_s"] = time.perf_counter() - t1
+    t["total_in_process_s"] = time.perf_counter() - t0
+    t["plan_solve_s"] = plan_m.get("solve_time_s")
+    t["track_build_s"] = track_m.get("build_time_s")
+    t["track_step_median_s"] = track_m.get("solve_time_median_s")
+    t["simulated_s"] = float(tp.duration)
+    loop_s = t["track_s"] - (t["track_build_s"] or 0.0)  # closed loop + CSVs, without the build
+    t["real_time_factor"] = tp.duration / loop_s if loop_s > 0 else None
+    t["real_time_factor_incl_build"] = tp.duration / t["track_s"] if t["track_s"] > 0 else None
+    return t
+
+
+def in_process(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
+    """The phases of ``fishexp run`` timed inside a fresh process per repetition (cold, like the
+    CLI); the process wall minus the in-process total is interpreter start-up."""
     runs = []
-    for i in range(reps + 1):  # the first is a warm-up (imports, CasADi builds)
-        t = {}
+    for i in range(reps):
         t0 = time.perf_counter()
-        spec = load_spec(SPEC)
-        pp, tp = build.plan_problem(spec), build.track_problem(spec)
-        run = commands.open_run(spec, work / f"inproc-{i}", "run", ["bench"])
-        t["setup_s"] = time.perf_counter() - t0
-        with run.running("run", ["bench"], spec.seed):
-            t1 = time.perf_counter()
-            plan_m = commands.run_plan(spec, pp, run, lambda _: None)
-            t["plan_s"] = time.perf_counter() - t1
-            cols = read_csv(run.file("plan.csv"))
-            t2 = time.perf_counter()
-            track_m = commands.run_track(spec, tp, cols, run, True)
-            t["track_s"] = time.perf_counter() - t2
-            t3 = time.perf_counter()
-            report.draw(run.path)
-            t["figures_s"] = time.perf_counter() - t3
-        t["total_s"] = time.perf_counter() - t0
-        t["plan_solve_s"] = plan_m.get("solve_time_s")
-        t["track_build_s"] = track_m.get("build_time_s")
-        t["track_step_median_s"] = track_m.get("solve_time_median_s")
-        t["simulated_s"] = float(tp.duration)
-        t["real_time_factor"] = tp.duration / t["track_s"] if t["track_s"] > 0 else None
-        t["warmup"] = i == 0
-        log(f"  pipeline in-process {'warm-up' if i == 0 else f'{i}/{reps}'}: plan {t['plan_s']:.2f} s, "
+        proc = subprocess.run([sys.executable, __file__, str(work / f"inproc-{i}")],
+                              capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"pipeline phases failed: {proc.stderr[-2000:]}")
+        t = json.loads(proc.stdout.strip().splitlines()[-1])
+        t["process_wall_s"] = wall
+        t["interpreter_s"] = wall - t["total_in_process_s"]
+        log(f"  pipeline phases {i + 1}/{reps}: import {t['import_s']:.2f} s, plan {t['plan_s']:.2f} s, "
             f"track {t['track_s']:.2f} s, figures {t['figures_s']:.2f} s")
         runs.append(t)
-    timed = [r for r in runs if not r["warmup"]] or runs
-    keys = ("setup_s", "plan_s", "plan_solve_s", "track_s", "track_build_s", "figures_s", "total_s",
-            "real_time_factor", "track_step_median_s")
-    return {"runs": runs, **{k: median(r.get(k) for r in timed) for k in keys},
-            "first_run": {k: runs[0].get(k) for k in keys}}
+    keys = ("interpreter_s", "import_s", "setup_s", "plan_s", "plan_solve_s", "track_s", "track_build_s",
+            "figures_s", "total_in_process_s", "process_wall_s", "real_time_factor",
+            "real_time_factor_incl_build", "track_step_median_s", "simulated_s")
+    return {"runs": runs, **{k: median(r.get(k) for r in runs) for k in keys}}
 
 
 def bench_pipeline(reps: int, log: Any = print) -> dict[str, Any]:
@@ -138,17 +159,16 @@ def bench_pipeline(reps: int, log: Any = print) -> dict[str, Any]:
         out["in_process"] = in_process(reps, work, log)
         sub = out.get("subprocess", {})
         ip = out["in_process"]
-        st = out["startup"]
-        # The split of one `fishexp run` (subprocess wall): start-up = `fishexp --help`, plan /
-        # track / writing from the in-process phases; the rest (spec, run directory) is "other".
-        wall = sub.get("wall_median_s")
-        split = {"startup_s": st["fishexp_help"]["median_s"], "plan_s": ip["plan_s"],
-                 "track_s": ip["track_s"], "writing_figures_s": ip["figures_s"]}
-        if wall is not None:
-            split["other_s"] = max(0.0, wall - sum(v for v in split.values() if v is not None))
-            split["wall_s"] = wall
+        # The split of one cold `fishexp run`: start-up (interpreter + imports), plan, track,
+        # figures, from the phases measured in a fresh process.
+        split = {"startup_s": ip["interpreter_s"] + ip["import_s"], "setup_s": ip["setup_s"],
+                 "plan_s": ip["plan_s"], "track_s": ip["track_s"], "writing_figures_s": ip["figures_s"],
+                 "phases_wall_s": ip["process_wall_s"]}
+        if sub.get("wall_median_s") is not None:
+            split["wall_s"] = sub["wall_median_s"]
         out["split"] = split
         out["real_time_factor"] = ip["real_time_factor"]
+        out["real_time_factor_incl_build"] = ip["real_time_factor_incl_build"]
         return out
     finally:
         if not os.environ.get("FISHEXP_BENCH_KEEP"):
@@ -156,3 +176,6 @@ def bench_pipeline(reps: int, log: Any = print) -> dict[str, Any]:
 
 
 __all__ = ["bench_pipeline", "stats"]
+
+if __name__ == "__main__":  # child of in_process(): one cold run, JSON on the last line
+    print(json.dumps(_phases(Path(sys.argv[1]))))

@@ -167,6 +167,14 @@ def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
         for fld in ("median_s", "p95_s", "max_s", "rmse", "failures", "iterations_median", "first_build_s"):
             k[f"nmpc.dompc_{fld}"] = d[fld]
         k["nmpc.dompc_version"] = d.get("version")
+    dr = d.get("rmse")
+    ok = [n for n, e in nm.items() if isinstance(e, dict) and e.get("median_s") is not None
+          and dr is not None and e["rmse"] <= 1.02 * dr]
+    if ok:
+        b2 = min(ok, key=lambda n: nm[n]["median_s"])
+        k["nmpc.fastest_no_worse_rmse"] = b2
+        k["nmpc.fastest_no_worse_rmse_median_s"] = nm[b2]["median_s"]
+        k["nmpc.fastest_no_worse_rmse_rmse"] = nm[b2]["rmse"]
     if best is not None:
         k["nmpc.fastest"] = best
         k["nmpc.fastest_median_s"] = nm[best]["median_s"]
@@ -178,6 +186,7 @@ def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
         k["pipeline.import_fishexp_cli_s"] = p["startup"]["import_fishexp_cli"]["median_s"]
         k["pipeline.fishexp_help_s"] = p["startup"]["fishexp_help"]["median_s"]
         k["pipeline.real_time_factor"] = p["real_time_factor"]
+        k["pipeline.real_time_factor_incl_build"] = p["real_time_factor_incl_build"]
     return k
 
 
@@ -195,6 +204,15 @@ def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
             f"{100 * k['nmpc.fastest_rmse']:.2f} vs {100 * k['nmpc.dompc_rmse']:.2f} cm",
             ">= 20x, RMSE no worse (<= +2%)", ratio >= 20 and rm_ok,
             "" if rm_ok else "speed met but RMSE worse" if ratio >= 20 else "")
+    b2 = k.get("nmpc.fastest_no_worse_rmse")
+    if dm is not None and fast is not None:
+        if b2 is None:
+            add("fastest fishexp NMPC with RMSE no worse than do-mpc", "none is", ">= 20x", False)
+        else:
+            r2 = dm / k["nmpc.fastest_no_worse_rmse_median_s"]
+            add("fastest fishexp NMPC with RMSE no worse than do-mpc",
+                f"{r2:.1f}x ({b2}), RMSE {100 * k['nmpc.fastest_no_worse_rmse_rmse']:.2f} cm", ">= 20x",
+                r2 >= 20, f"{20 / r2:.1f}x short" if r2 < 20 else "")
     rti = [v for v in (k.get("nmpc.rti_median_s"), k.get("nmpc.rti_jit_median_s")) if v is not None]
     if rti:
         add("rti median step", f"{1e3 * min(rti):.3f} ms", "<= 1 ms", min(rti) <= 1e-3,
@@ -299,17 +317,22 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
             ("python -c pass", st["python_bare"]["median_s"]),
             ("python -c 'import fishexp.cli'", st["import_fishexp_cli"]["median_s"]),
             ("fishexp --help", st["fishexp_help"]["median_s"]),
-            ("fishexp run (process wall)", sp.get("wall_median_s")),
-            ("  run.json wall_time_s", sp.get("run_json_wall_median_s")),
+            ("fishexp run ... --quiet (process wall)", sp.get("wall_median_s")),
+            ("  its run.json wall_time_s", sp.get("run_json_wall_median_s")),
+            ("phases, one cold process (wall)", ip["process_wall_s"]),
+            ("  interpreter start-up", ip["interpreter_s"]),
+            ("  imports (fishexp.commands, build, report)", ip["import_s"]),
+            ("  spec + problems + run directory", ip["setup_s"]),
             ("  plan (solve + plan CSVs)", ip["plan_s"]),
             ("    of which plan.solve_time_s", ip["plan_solve_s"]),
-            ("  track (closed loop + CSVs)", ip["track_s"]),
+            ("  track (NMPC build + closed loop + CSVs)", ip["track_s"]),
             ("    of which NMPC build", ip["track_build_s"]),
-            ("  writing figures", ip["figures_s"]),
-            ("  other (start-up, spec, run dir)", p["split"].get("other_s")),
+            ("  writing figures (report.draw)", ip["figures_s"]),
         ):
             t.add_row(label, fmt(v, 4))
-        t.add_row("closed-loop real-time factor", f"{fmt(p['real_time_factor'], 3)}x")
+        t.add_row(f"closed-loop real-time factor ({fmt(ip['simulated_s'])} s simulated)",
+                  f"{fmt(p['real_time_factor'], 3)}x "
+                  f"({fmt(p['real_time_factor_incl_build'], 3)}x with build)")
         console.print(t)
     gl = res.get("goals", [])
     if gl:
