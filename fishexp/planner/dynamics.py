@@ -122,7 +122,8 @@ class Horizon:
         self._jac = s.FJ.map(n)
         self._roll = s.F.mapaccum("roll", n)
         self._proj = s.P.mapaccum("proj", n)
-        self._hess = s.H.map(n)
+        self._step = s
+        self._hess: Any = None  # built on first use (exact-Hessian option only)
 
     def linearize(self, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``A_i = dF/dz``, ``B_i = dF/dw`` at ``(z_i, w_i)``: ``(N, 8, 8)``, ``(N, 8, 2)``."""
@@ -135,6 +136,8 @@ class Horizon:
     def lagrangian_hessians(self, z: np.ndarray, w: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """Hessians of ``lam_{i+1} . F(z_i, w_i)`` w.r.t. ``(z_i, w_i)``: ``(N, 10, 10)``;
         ``lam`` is ``(N, 8)`` (the multiplier of each step's output)."""
+        if self._hess is None:
+            self._hess = self._step.H.map(self.n)
         H = np.asarray(self._hess(z[:-1].T, w.T, lam.T))
         return H.reshape(10, self.n, 10).transpose(1, 0, 2)
 

@@ -92,7 +92,7 @@ class PlanProblem:
     substeps: int = 8
     ergodic_weight: float = 20.0
     control_weight: np.ndarray = field(default_factory=lambda: 0.01 * np.eye(2))
-    barrier_weight: float = 1.0e4
+    barrier_weight: float = 1.0e3  # = the config default (plan.barrier_weight)
     domain_barrier: bool = True
     max_iterations: int = 100
     tolerance: float = 1.0e-7

@@ -51,7 +51,7 @@ CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a Q
 MULTI_START: tuple[tuple[int, int], ...] = ((6, 4), (6, 1))
 #: At most this many candidates (lowest initial objective first) enter the multi-start, scaled
 #: down for long horizons: ``max(MULTI_START_MIN, MULTI_START_MAX * 50 / N)``.
-MULTI_START_MAX, MULTI_START_MIN = 16, 3
+MULTI_START_MAX, MULTI_START_MIN = 20, 1
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -269,6 +269,7 @@ def constrained_direction(
     g: np.ndarray,
     Sm: np.ndarray,
     Tm: np.ndarray,
+    hint: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """Newton step ``dv`` with the (linear) input and rate boxes and the linearised domain as hard
     constraints: ``min g.dv + 1/2 dv^T M dv`` s.t. the barrier edges hold along the step.
@@ -277,7 +278,8 @@ def constrained_direction(
     their box is met exactly by every point of the trial segment; the projection then only
     has to absorb second-order deviations. A bound that the iterate already violates is
     relaxed to the current value (the QP stays feasible: ``dv = 0``). ``None`` when the QP
-    solver fails.
+    solver fails. ``hint`` (a boolean array, updated in place) holds the rows to start the
+    working set with and receives the rows active at the solution.
     """
     n = problem.n_intervals
     bnd = _bounds(problem)
@@ -315,6 +317,8 @@ def constrained_direction(
     scale = np.maximum(uba - lba, 1e-300)
     cx = Cs @ x
     work = (cx < lba) | (cx > uba) | (np.minimum(-lba, uba) < QP_NEAR * scale)
+    if hint is not None and hint.shape == work.shape:
+        work |= hint
     tol = 1e-9 * scale
     for _ in range(QP_ROUNDS):
         idx = np.flatnonzero(work)
@@ -332,6 +336,8 @@ def constrained_direction(
         cx = Cs @ x
         viol = ((cx < lba - tol) | (cx > uba + tol)) & ~work
         if not viol.any():
+            if hint is not None and hint.shape == work.shape:
+                hint[:] = (cx <= lba + 1e-6 * scale) | (cx >= uba - 1e-6 * scale)
             return D * x
         work |= viol
     return None
@@ -341,7 +347,7 @@ def constrained_direction(
 #: ~1200 variables and hundreds of active rows costs ~1 s per solve.
 QP_MAX_VARIABLES = 400
 SINGLE_THREAD_MAX_N = 200  # one BLAS thread up to this horizon (small products)
-QP_NEAR = 0.05  # rows whose slack is below this fraction of their range join the working set
+QP_NEAR = 0.2  # rows whose slack is below this fraction of their range join the working set
 QP_ROUNDS = 6
 
 
@@ -475,6 +481,7 @@ class _Run:
         self.converged = False
         self.error: PlanningError | None = None
         self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
+        self.active: np.ndarray | None = None  # QP rows active at the last direction
 
     @property
     def objective(self) -> float:
@@ -515,7 +522,9 @@ class _Run:
                         break
         dv = None
         if CONSTRAINED and 2 * n <= QP_MAX_VARIABLES:
-            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm)
+            if self.active is None:
+                self.active = np.zeros(2 * n * (len(_bounds(problem).z_index) + 2), bool)
+            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm, self.active)
         if dv is None:
             dv = _pd_solve(M, -g, assume_pd=Hdyn is None and CLIP_BLOCKS)
         pred = -float(g @ dv + 0.5 * dv @ M @ dv)
