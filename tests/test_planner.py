@@ -186,3 +186,15 @@ def test_multi_start_history_is_that_of_the_winner() -> None:
     assert seen == r.history
     assert [h["iteration"] for h in r.history] == list(range(len(r.history)))
     assert r.history[-1]["objective"] == r.objective
+
+
+def test_lqr_gains_match_the_numpy_recursion() -> None:
+    from fishexp.planner.pto import lqr_gains, lqr_gains_numpy
+
+    rng = np.random.default_rng(3)
+    n = 7
+    A = np.eye(8) + 0.05 * rng.standard_normal((n, 8, 8))
+    B = 0.1 * rng.standard_normal((n, 8, 2))
+    Q, R = np.diag(rng.random(8)), np.diag(rng.random(2) + 0.1)
+    np.testing.assert_allclose(lqr_gains(A, B, Q, R), lqr_gains_numpy(A, B, Q, R),
+                               rtol=1e-10, atol=1e-12)

@@ -170,6 +170,46 @@ class Horizon:
         return np.vstack([z0[None, :], np.asarray(zs).T]), np.asarray(ws).T
 
 
+_LQR_STEP: list[Any] = []
+_LQR_CACHE: dict[int, Any] = {}
+
+
+def _lqr_step() -> Any:
+    """One backward Riccati step ``(P, A, B, Q, R) -> (P_prev, K)`` (8 states, 2 inputs),
+    compiled once (model-independent) when the JIT is available."""
+    if not _LQR_STEP:
+        import casadi as ca
+
+        P, A, Q = ca.SX.sym("P", 8, 8), ca.SX.sym("A", 8, 8), ca.SX.sym("Q", 8, 8)
+        B, R = ca.SX.sym("B", 8, 2), ca.SX.sym("R", 2, 2)
+        PB = ca.mtimes(P, B)
+        S = R + ca.mtimes(B.T, PB)
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+        Sinv = ca.vertcat(ca.horzcat(S[1, 1], -S[0, 1]), ca.horzcat(-S[1, 0], S[0, 0])) / det
+        K = ca.mtimes(Sinv, ca.mtimes(PB.T, A))
+        Pn = Q + ca.mtimes(A.T, ca.mtimes(P, A) - ca.mtimes(PB, K))
+        Pn = 0.5 * (Pn + Pn.T)
+        f = ca.Function("lqr_step", [P, A, B, Q, R], [Pn, K], ["P", "A", "B", "Q", "R"],
+                        ["Pn", "K"])
+        compiled = _jit(("lqr_step", 1), [f])
+        _LQR_STEP.append(compiled[0] if compiled is not None else f)
+    return _LQR_STEP[0]
+
+
+def lqr_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Time-varying discrete LQR gains ``K_i`` (``w = -K_i x``, ``(N, 2, 8)``) by the backward
+    Riccati recursion with stage weights ``Q`` (8x8), ``R`` (2x2) and terminal weight ``Q``:
+    one CasADi call (``mapaccum`` over the reversed horizon)."""
+    n = A.shape[0]
+    if n not in _LQR_CACHE:
+        _LQR_CACHE[n] = _lqr_step().mapaccum("lqr", n)
+    Ar = np.concatenate(A[::-1], axis=1)  # (8, 8N): blocks A_{N-1} | ... | A_0
+    Br = np.concatenate(B[::-1], axis=1)
+    _, K = _LQR_CACHE[n](Q, Ar, Br, Q, R)
+    K = np.asarray(K).reshape(2, n, 8)  # column blocks of 8, reversed time
+    return K.transpose(1, 0, 2)[::-1].copy()
+
+
 def horizon(model: FishModel, inputs: Inputs, dt: float, substeps: int, n: int) -> Horizon:
     """Cached :class:`Horizon` for one problem shape."""
     key = (model, inputs, float(dt), int(substeps), int(n))

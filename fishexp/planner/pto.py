@@ -4,17 +4,27 @@ Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. O
 
 1. linearise ``A_i = dF/dz``, ``B_i = dF/dw`` (exact CasADi Jacobians, one mapped call);
 2. LQR gains ``K_i`` along the iterate define the projection operator
-   ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``;
+   ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``, with the rate saturated so
+   that inputs and rates stay inside their (barrier-edge) boxes;
 3. descent direction ``zeta = (dz, dw)`` minimising ``DJ . zeta + 1/2 <zeta, zeta>`` subject to
    ``dz_{i+1} = A_i dz_i + B_i dw_i``, ``dz_0 = 0``, with the metric either
    ``riccati`` (the paper's ``Q = I``, ``R``; backward Riccati recursion) or ``newton``
-   (the exact ergodic Hessian plus barrier Hessians, condensed over the horizon);
-4. Armijo backtracking on ``gamma``, each trial curve ``(z, w) + gamma zeta`` mapped back onto
-   the dynamics by the projection.
+   (the exact ergodic Gauss-Newton Hessian, PSD-clipped per-sample blocks and barrier
+   Hessians, condensed over the horizon, plus an adaptive Levenberg-Marquardt term). For
+   ``newton`` the inputs' and rates' boxes and the (linearised) domain are hard constraints of
+   the direction — a small dense QP (CasADi ``conic``, daqp) — because the inputs are
+   integrators, so their box holds along the whole trial segment; above
+   :data:`QP_MAX_VARIABLES` the barrier alone keeps the bounds;
+4. Armijo backtracking on ``gamma`` (expanding past 1 while ``J`` keeps decreasing), each
+   trial curve ``(z, w) + gamma zeta`` mapped back onto the dynamics by the projection.
 
 The Newton system is condensed in the *closed-loop* coordinates ``dw = -K dz + dv``: the same
 step (a change of variables), but the products of ``A_i - B_i K_i`` stay bounded over long
 horizons of the open-loop unstable ``corrected`` fish, where products of ``A_i`` overflow.
+
+The landscape has many local minima (NOTES): without a user guess, ``newton`` starts from the
+candidate guesses of :func:`candidate_rates` (the lowest-``J`` ones, fewer on long horizons)
+and keeps the best after a few iterations (successive halving, :data:`MULTI_START`).
 """
 
 from __future__ import annotations
@@ -25,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.planner.dynamics import Horizon, horizon
+from fishexp.planner.dynamics import Horizon, horizon, lqr_gains
 from fishexp.planner.problem import (
     THRUST_INDEX,
     TURN_INDEX,
@@ -82,8 +92,9 @@ def projection_weights(problem: PlanProblem) -> tuple[np.ndarray, np.ndarray]:
     return q, r
 
 
-def lqr_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Time-varying discrete LQR gains ``K_i`` (``w = -K_i x``) by the backward Riccati
+def lqr_gains_numpy(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Reference (numpy) implementation of :func:`fishexp.planner.dynamics.lqr_gains`:
+    time-varying discrete LQR gains ``K_i`` (``w = -K_i x``) by the backward Riccati
     recursion with stage weights ``Q`` (8x8) and ``R`` (2x2) and terminal weight ``Q``."""
     n = A.shape[0]
     K = np.empty((n, 2, 8))
