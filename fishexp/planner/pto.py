@@ -256,12 +256,13 @@ _QP_CACHE: dict[tuple[int, int, str], Any] = {}
 
 
 def _qp_solver(nv: int, nc: int, solver: str) -> Any:
-    """Cached dense convex QP solver (CasADi ``conic``) for ``nv`` variables and ``nc`` rows."""
+    """Cached convex QP solver (CasADi ``conic``) for ``nv`` variables, identity Hessian and
+    ``nc`` dense rows."""
     key = (nv, nc, solver)
     if key not in _QP_CACHE:
         import casadi as ca
 
-        sp = {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)}
+        sp = {"h": ca.Sparsity.diag(nv), "a": ca.Sparsity.dense(nc, nv)}
         opts: dict[str, Any] = {"error_on_fail": False}
         if solver == "qpoases":
             opts.update(printLevel="none", sparse=False)
@@ -317,16 +318,22 @@ def constrained_direction(
     rn = np.linalg.norm(Cs, axis=1)
     rn[rn == 0] = 1.0
     Cs, lba, uba = Cs / rn[:, None], lba / rn, uba / rn
-    # Working set: only the rows that can matter go to the QP solver (passing dense data to
-    # CasADi costs more than the solve). Start from the rows violated by the unconstrained
-    # step or close to their bound, add any the solution violates, repeat.
+    # In y = L^T x (M = L L^T) the Hessian is the identity: only the rows are passed to the
+    # QP solver (moving dense data into CasADi costs more than the solve itself).
     try:
         L = np.linalg.cholesky(Ms)
     except np.linalg.LinAlgError:
         return None
-    x = -np.linalg.solve(L.T, np.linalg.solve(L, gs))
+    Linv = np.linalg.inv(L)
+    c = Linv @ gs
+    Cy = Cs @ Linv.T
+    nv = Ms.shape[0]
+    # Working set: only the rows that can matter go to the QP solver. Start from the rows
+    # violated by the unconstrained step or close to their bound (and those active last
+    # time), add any the solution violates, repeat.
+    y = -c
     scale = np.maximum(uba - lba, 1e-300)
-    cx = Cs @ x
+    cx = Cy @ y
     work = (cx < lba) | (cx > uba) | (np.minimum(-lba, uba) < QP_NEAR * scale)
     if hint is not None and hint.shape == work.shape:
         work |= hint
@@ -334,24 +341,36 @@ def constrained_direction(
     for _ in range(QP_ROUNDS):
         idx = np.flatnonzero(work)
         if idx.size == 0:
-            return D * x
+            return D * (Linv.T @ y)
         nc = -(-idx.size // 16) * 16  # padded: few distinct solver shapes
-        a = np.zeros((nc, Ms.shape[0]))
+        a = np.zeros((nc, nv))
         lb, ub = np.full(nc, -np.inf), np.full(nc, np.inf)
-        a[: idx.size], lb[: idx.size], ub[: idx.size] = Cs[idx], lba[idx], uba[idx]
-        solver = _qp_solver(Ms.shape[0], nc, QP_SOLVER)
-        sol = solver(h=Ms, g=gs, a=a, lba=lb, uba=ub)
+        a[: idx.size], lb[: idx.size], ub[: idx.size] = Cy[idx], lba[idx], uba[idx]
+        solver = _qp_solver(nv, nc, QP_SOLVER)
+        sol = solver(h=_eye(nv), g=c, a=a, lba=lb, uba=ub)
         if not solver.stats().get("success", False):
             return None
-        x = np.asarray(sol["x"]).ravel()
-        cx = Cs @ x
+        y = np.asarray(sol["x"]).ravel()
+        cx = Cy @ y
         viol = ((cx < lba - tol) | (cx > uba + tol)) & ~work
         if not viol.any():
             if hint is not None and hint.shape == work.shape:
                 hint[:] = (cx <= lba + 1e-6 * scale) | (cx >= uba - 1e-6 * scale)
-            return D * x
+            return D * (Linv.T @ y)
         work |= viol
     return None
+
+
+_EYE: dict[int, Any] = {}
+
+
+def _eye(n: int) -> Any:
+    """Cached CasADi identity (diagonal sparsity) of size ``n``."""
+    if n not in _EYE:
+        import casadi as ca
+
+        _EYE[n] = ca.DM.eye(n)
+    return _EYE[n]
 
 
 #: Larger condensed systems use the barrier alone (unconstrained step): a dense QP with
