@@ -493,9 +493,10 @@ class _Context:
         self.limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
 
     def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray):
-        return self.hz.project(
-            self.problem.z0, alpha, mu, K, self.limits if SATURATE else None
-        )
+        # The paper's metric ignores the bounds, so its steps cross them by a lot and a
+        # saturated projection would no longer follow the direction: barrier only there.
+        saturate = SATURATE and self.problem.descent == "newton"
+        return self.hz.project(self.problem.z0, alpha, mu, K, self.limits if saturate else None)
 
 
 class _Run:
@@ -604,7 +605,7 @@ class _Run:
                     accepted = (zt, wt, pt)
                     break
             gamma *= ARMIJO_SHRINK
-        if accepted is not None and gamma >= 0.999 and EXPAND > 0:
+        if accepted is not None and gamma >= 0.999 and EXPAND > 0 and newton:
             # Expanding line search: along directions of negative or small curvature the PD
             # model under-steps (actual decrease ~ twice the predicted one); try longer steps
             # while they keep decreasing J.
