@@ -126,7 +126,7 @@ def bench_methods(
                            "N": problem.n_intervals, "K": problem.basis.K, "dt": problem.dt,
                            "methods": {}}
     for bench_name, (method, descent) in METHODS.items():
-        n_rep = reps.get(bench_name, 1)
+        n_rep = reps.get(bench_name, 0)
         if n_rep <= 0:
             continue
         cap = caps.get(bench_name)

@@ -26,15 +26,15 @@ pin_threads()  # before numpy / casadi are imported
 
 SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline")
 
-#: Repetition counts. Full: ~15 min on the 2-core machine; quick: ~3 min.
+#: Repetition counts. Full: ~8-10 min on the 2-core machine; quick: ~3 min.
 PROFILES: dict[str, dict[str, Any]] = {
     "full": {
         "plan_reps": {"paper": {"pto_newton": 5, "pto_newton_1start": 5, "pto_riccati": 5, "direct": 3},
                       "physical": {"pto_newton": 1, "pto_newton_1start": 1, "pto_riccati": 3,
                                    "direct": 0}},
-        # Physical pto/newton costs seconds per iteration at N = 600: capped to fit the 20 min.
-        "plan_caps": {"paper": {}, "physical": {"pto_newton": 15, "pto_newton_1start": 15,
-                                                "direct": 30}},
+        # Physical: pto/newton runs to convergence (spec's max_iterations = 100, ~0.5 s per
+        # iteration at N = 600); direct only with --direct-physical (its NLP build takes ~10 min).
+        "plan_caps": {"paper": {}, "physical": {"direct": 30}},
         "direct_build_samples": [50, 100, 200],
         "growth_K": [5, 10, 20, 40], "growth_N": [25, 50, 100, 200], "growth_iters": 10,
         "nmpc_duration": 120.0, "nmpc_warmup": 10.0, "nmpc_reps": 3,

@@ -1,0 +1,58 @@
+"""Smoke test of the benchmark harness (benchmarks/run.py) at its smallest sizes (< 20 s)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def bench_run():
+    sys.path.insert(0, str(BENCH))
+    try:
+        import run  # benchmarks/run.py
+
+        yield run
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_harness_smallest(bench_run, tmp_path):
+    out = tmp_path / "bench.json"
+    settings = {
+        "plan_reps": {"paper": {"pto_newton_1start": 1, "pto_riccati": 1}, "physical": {}},
+        "growth_K": [5], "growth_N": [25, 50], "growth_iters": 2,
+        "nmpc_duration": 4.0, "nmpc_warmup": 2.0, "nmpc_reps": 1,
+    }
+    argv = ["--quick", "--out", str(out), "--only", "growth,nmpc", "--nmpc-configs", "rti",
+            "--cache-dir", str(tmp_path / "jit")]
+    for k, v in settings.items():
+        argv += ["--set", f"{k}={json.dumps(v)}"]
+    assert bench_run.main(argv) == 0
+    res = json.loads(out.read_text())
+    k = res["keys"]
+    assert k["nmpc.rti_median_s"] > 0
+    assert k["nmpc.fastest"] == "rti"
+    assert res["nmpc"]["rti_median_s"] == k["nmpc.rti_median_s"]  # nested mirror of the keys
+    g = res["growth"]
+    assert [c["N"] for c in g["grid"]] == [25, 50]
+    assert g["slope_vs_N"]["5"] is not None
+    assert res["machine"]["cpus"] >= 1
+
+
+def test_helpers(bench_run):
+    import bench_plan
+    from common import loglog_slope, stats
+
+    assert abs(loglog_slope([1, 2, 4], [3, 6, 12]) - 1.0) < 1e-12
+    s = stats([1.0, 2.0, 3.0, float("nan")])
+    assert s["median"] == 2.0 and s["n"] == 3
+    run = {"history_objective": [5.0, 1.2, 0.9, 1.005, 1.0], "history_t_s": [0, 1, 2, 3, 4]}
+    # first time after which the objective stays within 1% of the best (1.0)
+    assert bench_plan.time_to_within(run, 1.0) == 2
+    assert bench_plan.time_to_within({"history_objective": [2.0], "history_t_s": [0]}, 1.0) is None
