@@ -79,6 +79,10 @@ class PlanProblem:
     projection_q, projection_r
         Optional diagonal weights (8 and 2 entries) of the LQR that defines the projection
         operator; default: scaled by the box widths and the domain.
+    starts
+        PTO ``newton`` multi-start: how many candidate guesses to start from (1 = only the
+        lowest-J guess, like ``riccati`` and ``direct``); default (``None``): up to 8, fewer
+        on long horizons (see :mod:`fishexp.planner.pto`).
     """
 
     model: FishModel
@@ -101,6 +105,7 @@ class PlanProblem:
     barrier_margin: float = 1.0e-3
     projection_q: np.ndarray | None = None
     projection_r: np.ndarray | None = None
+    starts: int | None = None
 
     def __post_init__(self) -> None:
         # Normalise array fields once (frozen: go through object.__setattr__).
@@ -118,6 +123,8 @@ class PlanProblem:
             raise ValueError(f"horizon {self.horizon} must be a multiple (>= 2) of dt {self.dt}")
         if self.substeps < 1:
             raise ValueError("substeps must be >= 1")
+        if self.starts is not None and self.starts < 1:
+            raise ValueError("starts must be >= 1")
         p = self.z0[6:8]
         if np.any(p < self.box.lo) or np.any(p > self.box.hi):
             raise ValueError(f"initial inputs {p} outside the box [{self.box.lo}, {self.box.hi}]")

@@ -59,9 +59,9 @@ CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a Q
 #: Multi-start (newton, no user guess): successive halving over the candidate guesses, as
 #: ``(iterations, survivors)`` rounds; the survivor of the last round runs to convergence.
 MULTI_START: tuple[tuple[int, int], ...] = ((6, 4), (6, 1))
-#: At most this many candidates (lowest initial objective first) enter the multi-start, scaled
+#: At most this many candidates (in :func:`candidate_rates` order) enter the multi-start, scaled
 #: down for long horizons: ``max(MULTI_START_MIN, MULTI_START_MAX * 50 / N)``.
-MULTI_START_MAX, MULTI_START_MIN = 20, 1
+MULTI_START_MAX, MULTI_START_MIN = 8, 1
 ARMIJO_SLOPE = 1e-4  # sufficient-decrease fraction of the directional derivative
 ARMIJO_SHRINK = 0.5
 MAX_BACKTRACKS = 40
@@ -424,14 +424,16 @@ def _ramp_rates(problem: PlanProblem, target: np.ndarray) -> np.ndarray:
 
 
 def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
-    """Zero rates plus constant-turn candidates: inputs ramped to a grid of (thrust, turn)
-    targets inside the box. The landscape has many local minima (NOTES): a cheap multi-start
-    of the initial guess pays for itself."""
+    """Constant-turn candidates — inputs ramped to a grid of (thrust, turn) targets inside the
+    box — then the zero rates. The landscape has many local minima (NOTES): a cheap
+    multi-start of the initial guess pays for itself. Ordered by priority for the multi-start:
+    low thrust first and, per thrust, the tightest turns first (the best plans found spiral
+    around the peak with the turn input bang-bang on its bounds)."""
     box, m = problem.box, problem.barrier_margin
     lo, hi = box.lo + 2 * m * (box.hi - box.lo), box.hi - 2 * m * (box.hi - box.lo)
     ti, fi = TURN_INDEX[problem.inputs], THRUST_INDEX[problem.inputs]
-    cands = [np.zeros((problem.n_intervals, 2))]
-    turns = [lo[ti] + f * (hi[ti] - lo[ti]) for f in (0.0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0)]
+    cands = []
+    turns = [lo[ti] + f * (hi[ti] - lo[ti]) for f in (0.0, 1.0, 0.15, 0.85, 0.3, 0.7, 0.5)]
     p0 = problem.z0[6:8]
     thrusts = sorted({float(np.clip(p0[fi], lo[fi], hi[fi])), *(
         lo[fi] + f * (hi[fi] - lo[fi]) for f in (0.0, 0.02, 0.1, 0.3))})
@@ -440,6 +442,7 @@ def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
             target = np.empty(2)
             target[ti], target[fi] = tu, th
             cands.append(_ramp_rates(problem, target))
+    cands.append(np.zeros((problem.n_intervals, 2)))
     return cands
 
 
@@ -647,8 +650,9 @@ class _Run:
             self._finish(True, "relative objective change below 1e-10")
 
 
-def _starts(ctx: _Context) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Finite initial guesses, lowest objective first (the user's only, when given)."""
+def _starts(ctx: _Context, by_priority: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Distinct finite initial guesses (the user's only, when given): lowest objective first,
+    or in the priority order of :func:`candidate_rates` (``by_priority``, the multi-start)."""
     problem = ctx.problem
     if problem.initial_rates is not None:
         w = np.asarray(problem.initial_rates, float)
@@ -661,7 +665,8 @@ def _starts(ctx: _Context) -> list[tuple[np.ndarray, np.ndarray]]:
         J = objective_parts(problem, z, w).objective
         if np.isfinite(J):
             scored.append((J, len(scored), z, w))
-    scored.sort(key=lambda s: (s[0], s[1]))
+    if not by_priority:
+        scored.sort(key=lambda s: (s[0], s[1]))
     out: list[tuple[np.ndarray, np.ndarray]] = []
     for _, _, z, w in scored:  # drop duplicates (e.g. a zero-turn target = the zero rates)
         if not any(np.array_equal(w, w2) for _, w2 in out):
@@ -690,14 +695,18 @@ def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRe
     build_time = time.perf_counter() - t_build
 
     t0 = time.perf_counter()
-    starts = _starts(ctx)
+    n_starts = problem.starts or min(
+        MULTI_START_MAX, max(MULTI_START_MIN, round(MULTI_START_MAX * 50 / problem.n_intervals))
+    )
+    multi = problem.descent == "newton" and problem.initial_rates is None and n_starts > 1
+    # One start: the lowest-J candidate (as riccati and direct); several: by priority.
+    starts = _starts(ctx, by_priority=multi)
     if not starts:
         raise PlanningError("pto: every initial guess gives a non-finite trajectory")
     check_finite("pto initial guess", *starts[0])
-    multi = problem.descent == "newton" and problem.initial_rates is None and len(starts) > 1
     if multi:
-        cap = max(MULTI_START_MIN, round(MULTI_START_MAX * 50 / problem.n_intervals))
-        starts = starts[: min(MULTI_START_MAX, cap)]
+        starts = starts[:n_starts]
+        multi = len(starts) > 1
     runs = [_Run(ctx, z, w) for z, w in (starts if multi else starts[:1])]
     if multi:
         for iters, keep in MULTI_START:
