@@ -139,13 +139,6 @@ def riccati_direction(
     return dz, dw
 
 
-def _psd_clip(H: np.ndarray) -> np.ndarray:
-    """Nearest positive semi-definite matrices of a stack ``(..., k, k)`` (eigenvalues at 0)."""
-    H = 0.5 * (H + np.swapaxes(H, -1, -2))
-    lam, V = np.linalg.eigh(H)
-    return (V * np.maximum(lam, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
-
-
 def newton_system(
     A: np.ndarray,
     B: np.ndarray,
