@@ -110,6 +110,7 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
         max_iterations=p.max_iterations,
         tolerance=p.tolerance,
         descent=p.descent,
+        starts=p.starts,
     )
 
 

@@ -136,8 +136,9 @@ def run_plan(spec: ExperimentSpec, problem: Any, run: RunDirectory, echo: Echo) 
 def _write_plan(run: RunDirectory, problem: Any, result: Any) -> None:
     run.write_csv("plan.csv", build.plan_columns(result.t, result.z, result.w, problem.inputs))
     keys = ("iteration", "objective", "ergodic_metric", "control_effort", "step", "dir_derivative")
-    run.write_csv("plan_iterations.csv", {k: np.array([h[k] for h in result.history], dtype=float)
-                                          for k in keys})
+    cols: dict[str, Any] = {k: np.array([h[k] for h in result.history], dtype=float) for k in keys}
+    cols["iteration"] = [int(h["iteration"]) for h in result.history]
+    run.write_csv("plan_iterations.csv", cols)
 
 
 def run_track(spec: ExperimentSpec, problem: Any, plan_cols: dict[str, np.ndarray], run: RunDirectory,

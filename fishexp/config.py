@@ -283,6 +283,9 @@ class PlanSpec(_Spec):
     initial_state: InitialStateSpec = Field(default_factory=InitialStateSpec)
     max_iterations: int = Field(100, ge=1, description="iteration limit")
     tolerance: float = Field(1e-6, gt=0, description="stop when |directional derivative| falls below")
+    starts: int | None = Field(
+        None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
+    )
 
     _w = field_validator("control_weight")(classmethod(lambda cls, v: _positive_weights(v)))
 
