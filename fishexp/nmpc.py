@@ -12,6 +12,9 @@ Transcription (the same for the three solvers, so they solve the same problem):
   is fixed by equal bounds);
 * variables ordered ``[z_0, p_0, z_1, p_1, ..., z_{N-1}, p_{N-1}, z_N]``; constraints ordered
   per stage ``[z_{k+1} - F(z_k, p_k)  (8 gap rows), p_k - z_k[6:8]  (2 rate rows)]``;
+* generous bounds on the predicted body velocities (paper eq. 38, :func:`state_bounds`) keep
+  the iterates where the explicit RK4 prediction is finite; ``substeps=None`` picks the fewest
+  RK4 substeps that are stable at the top speed of the box (:func:`stable_substeps`);
 * cost ``sum_{k=0}^{N-1} e_{k+1}^T Q e_{k+1} + u_k^T R u_k`` with ``e = [X, Y, psi] - ref`` at the
   shooting nodes 1..N (node 0 is the fixed measurement) and ``u = (u1, u2)`` of eq. 43, computed
   from alpha in the ``alpha`` parametrisation; no terminal cost. The cost is a sum of squares
@@ -30,6 +33,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field, fields
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -65,6 +69,83 @@ def _matrix(value: Any, n: int, name: str) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in row) for row in m)
 
 
+#: RK4's stability limit on the negative real axis, with some margin (exact: 2.785).
+RK4_STABLE_STEP = 2.5
+
+
+def _u_extremes(box: InputBox) -> tuple[float, float]:
+    """Largest ``u1`` and ``|u2|`` reachable inside the box."""
+    if box.inputs == "alpha":
+        a0 = np.linspace(box.lo[0], box.hi[0], 101)
+        u1, _ = alpha_to_u(a0, box.hi[1])
+        u2_abs = box.hi[1] ** 2 * max(abs(box.lo[0]), abs(box.hi[0]))
+        return float(np.max(u1)), float(u2_abs)
+    return float(box.hi[0]), float(max(abs(box.lo[1]), abs(box.hi[1])))
+
+
+def top_speed(model: FishModel, box: InputBox) -> float:
+    """Steady straight-swimming speed at the largest ``u1`` of the box: ``(c1/m1) V^2 =
+    K_f b1 w_a^2 u1``."""
+    k = model.constants
+    u1_max, _ = _u_extremes(box)
+    return math.sqrt(max(model.k_force * k.b1 * model.tail_frequency**2 * u1_max * k.m1 / k.c1, 0.0))
+
+
+@lru_cache(maxsize=64)
+def _stiffness(model: FishModel, box: InputBox) -> float:
+    """Spectral radius of the model Jacobian per unit speed (1/m), at the top speed of the box,
+    straight and with a unit turn rate (CasADi derivatives). The fastest mode of the body terms
+    grows linearly with the speed (sway/yaw damping through ``c2 V beta``): ~49 1/m under the
+    ``paper_literal`` preset."""
+    import casadi as ca
+
+    v_top = max(top_speed(model, box), 1e-6)
+    p_top = np.array([0.0, box.hi[1]]) if box.inputs == "alpha" else np.array([box.hi[0], 0.0])
+    x, p = ca.SX.sym("x", 6), ca.SX.sym("p", 2)
+    f = model.rhs_inputs(x, (p[0], p[1]), box.inputs)
+    jac = ca.Function("fish_jacobian", [x, p], [ca.jacobian(f, x)])
+    radius = 0.0
+    for omega in (0.0, 1.0):
+        for v in (0.5 * v_top, v_top):
+            eig = np.linalg.eigvals(np.asarray(jac([v, 0.0, omega, 0.0, 0.0, 0.0], p_top)))
+            radius = max(radius, float(np.abs(eig).max()))
+    return radius / v_top
+
+
+def stable_substeps(
+    model: FishModel, box: InputBox, sample_time: float, speed: float | None = None
+) -> int:
+    """The fewest RK4 substeps per ``sample_time`` that keep the prediction stable up to
+    ``speed`` (default: the top speed the box allows).
+
+    Under ``paper_literal`` at ``delta = 0.1 s`` four substeps diverge above ~2 m/s, while the
+    paper's u box allows ~9 m/s (19 substeps).
+    """
+    v = top_speed(model, box) if speed is None else speed
+    return max(1, math.ceil(_stiffness(model, box) * v * sample_time / RK4_STABLE_STEP))
+
+
+def state_bounds(model: FishModel, box: InputBox, sample_time: float, substeps: int) -> np.ndarray:
+    """Bounds on ``|vx|, |vy|, |omega|`` of the predicted states (paper eq. 38, ``x in X``).
+
+    Speed: twice the top speed of the box, but no more than the speed up to which the RK4
+    prediction with ``substeps`` is stable. Yaw rate: twice the rate at which the Munk moment at
+    that speed plus the largest tail moment balance the yaw damping. Interior-point iterates stay
+    strictly inside bounds, so the solvers never evaluate the prediction where it overflows
+    (fatrop 1.1.8 hangs on a NaN, ipopt stops with ``Invalid_Number_Detected``); with too few
+    substeps for the reference's speed, tracking degrades instead of crashing.
+    """
+    k = model.constants
+    v_stable = RK4_STABLE_STEP * substeps / (_stiffness(model, box) * sample_time)
+    v = min(2.0 * top_speed(model, box) + 1e-3, v_stable)
+    _, u2_abs = _u_extremes(box)
+    km = max(abs(model.k_moment_offset), abs(model.k_moment_simplified),
+             abs(model.k_moment_offset + model.k_moment_slope_per_deg * 90.0))
+    moment = abs(k.G * (k.m1 - k.m2)) * v * v + km * k.b3 * model.tail_frequency**2 * u2_abs
+    omega = 2.0 * math.sqrt(moment / k.c4) + 1.0
+    return np.array([v, v, omega])
+
+
 @dataclass(frozen=True)
 class TrackProblem:
     """Everything that defines one closed-loop tracking run, independent of any config format.
@@ -86,7 +167,8 @@ class TrackProblem:
     control_horizon_steps
         ``Nc <= Np``; inputs are held constant from ``Nc`` to ``Np`` (eq. 37). ``None``: ``Np``.
     substeps
-        RK4 steps per ``delta`` in the prediction.
+        RK4 steps per ``delta`` in the prediction. ``None``: :func:`stable_substeps` (at least 2),
+        the fewest that keep RK4 stable up to the top speed of the box.
     Q, R
         Weights on ``e = [X, Y, psi] - ref`` (3x3) and on ``u = (u1, u2)`` (2x2); a scalar means a
         multiple of the identity, a vector a diagonal.
@@ -123,7 +205,7 @@ class TrackProblem:
     sample_time: float = 1.0
     horizon_steps: int = 15
     control_horizon_steps: int | None = None
-    substeps: int = 4
+    substeps: int | None = None
     Q: Any = 0.9
     R: Any = 0.001
     solver: SolverName = "ipopt"
@@ -157,6 +239,8 @@ class TrackProblem:
         if not 1 <= nc <= self.horizon_steps:
             raise ValueError(f"control_horizon_steps must be in [1, {self.horizon_steps}], got {nc}")
         put("control_horizon_steps", nc)
+        if self.substeps is None:
+            put("substeps", max(2, stable_substeps(self.controller, self.box, self.sample_time)))
         if int(self.substeps) < 1:
             raise ValueError("substeps must be >= 1")
         put("substeps", int(self.substeps))
@@ -321,6 +405,8 @@ class _Transcription:
         self.g = ca.vertcat(*g)
         self.r = ca.vertcat(*r)
         self.f = ca.sumsqr(self.r)
+        # Cheap check of a guess before it reaches a solver (see NMPC.step).
+        self.gf = ca.Function("nmpc_check", [w, P], [self.g, self.f]).expand()
         # Constant bounds: gaps are equalities; rates bounded for k < Nc, zero afterwards.
         lbg, ubg = np.zeros(lay.ng), np.zeros(lay.ng)
         box = problem.box
@@ -331,8 +417,11 @@ class _Transcription:
         self.lbg, self.ubg = lbg, ubg
         self.equality = [bool(v) for v in (lbg == ubg)]
         lbw, ubw = np.full(lay.nw, -np.inf), np.full(lay.nw, np.inf)
+        vel = state_bounds(problem.controller, box, problem.sample_time, problem.substeps)
         for k in range(n):
             lbw[lay.u(k)], ubw[lay.u(k)] = box.lo, box.hi
+            s = lay.z(k + 1).start  # z_0 is fixed to the measurement instead
+            lbw[s : s + 3], ubw[s : s + 3] = -vel, vel
         self.lbw, self.ubw = lbw, ubw
 
 
@@ -578,7 +667,8 @@ class NMPC:
         new[(n - 1) * b : (n - 1) * b + NZ] = w[n * b : n * b + NZ]  # z_N -> z_{N-1}
         new[lay.u(n - 1)] = w[lay.u(n - 1)]  # last input held
         zn = np.asarray(self.backend.tr.F(w[lay.z(n)], w[lay.u(n - 1)])).ravel()
-        new[lay.z(n)] = zn  # extend the prediction by one interval under the held input
+        # Extend the prediction by one interval under the held input, unless RK4 diverges there.
+        new[lay.z(n)] = zn if np.all(np.isfinite(zn)) else w[lay.z(n)]
         self._w = new
         if self._lam is not None:
             lx, lg = self._lam["lam_x"].copy(), self._lam["lam_g"].copy()
@@ -622,9 +712,22 @@ class NMPC:
         if not self.warm_start:
             lam = None
         w0[lay.z(0)] = z0
+        bad = ~np.isfinite(w0)
+        if bad.any():
+            # A diverged prediction must never reach a solver (fatrop hangs on a NaN guess):
+            # replace the bad entries by the cold guess and drop the multipliers.
+            w0[bad] = self._cold_guess(z0)[bad]
+            lam = None
+        if lam is not None and not all(np.isfinite(v).all() for v in lam.values()):
+            lam = None
         lbw, ubw = self.backend.tr.lbw.copy(), self.backend.tr.ubw.copy()
         lbw[lay.z(0)] = ubw[lay.z(0)] = z0
+        w0 = np.clip(w0, lbw, ubw)
         P = np.asarray(ref_nodes, dtype=float).reshape(-1)
+        if not self._finite_at(w0, P):
+            # The shifted prediction diverges somewhere (RK4 outside its stability region):
+            # restart from the measurement held over the horizon.
+            w0, lam = np.clip(self._cold_guess(z0), lbw, ubw), None
         first = self.n_solves == 0
         t0 = time.perf_counter()
         try:
@@ -649,6 +752,10 @@ class NMPC:
         plan = self._plan.copy()
         self._shift()
         return StepResult(p, ok, status, iters, cost, elapsed, plan)
+
+    def _finite_at(self, w: np.ndarray, P: np.ndarray) -> bool:
+        g, f = self.backend.tr.gf(w, P)
+        return bool(np.all(np.isfinite(np.asarray(g)))) and math.isfinite(float(f))
 
     def _rti_iterate(
         self, w0: np.ndarray, P: np.ndarray, lbw: np.ndarray, ubw: np.ndarray

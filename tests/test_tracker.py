@@ -331,3 +331,51 @@ def test_jit_cache_loads_existing_library_without_compiling(tmp_path: Path):
 
     lib, seconds = compiled_library(tmp_path, key, "lib", generate)
     assert lib == tmp_path / key / "lib.so" and seconds == 0.0
+
+
+# ---------------------------------------------------------------------------- robustness
+def test_substeps_default_keeps_rk4_stable_at_top_speed():
+    pr, _ = paper(substeps=None)
+    assert pr.substeps >= 19  # the paper's u box allows ~9 m/s, the fast mode is ~ -49 V 1/s
+    pr, _ = physical(substeps=None)
+    assert 2 <= pr.substeps <= 4
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "fatrop", "rti"])
+def test_fast_reference_with_too_few_substeps_degrades_but_never_breaks(solver):
+    # ~3 m/s under paper_literal with 4 substeps at 0.1 s: RK4 is unstable above ~2 m/s. The
+    # state bounds keep the iterates where the prediction is finite (this used to hang fatrop
+    # and make ipopt fail with Invalid_Number_Detected).
+    ctrl = FishModel(preset="paper_literal", simplified=True)
+
+    def pf(t):
+        return np.array([min(0.002 + 0.05 * t, 0.08), 0.0004 * math.sin(2 * math.pi * t)])
+
+    ref = open_loop_reference(ctrl, "u", pf, 2.5, 0.005, [0.5, 0, 0, 2.5, 0.8, 0.3])
+    pr, _ = paper(solver=solver, duration=2.0, horizon_steps=5, substeps=4)
+    res = run(pr, ref)
+    m = track_metrics(pr, res)
+    assert np.all(np.isfinite(res.x))
+    assert m["solver_failures"] <= 2
+    assert m["max_input_violation"] <= 1e-12 and m["max_rate_violation"] <= 1e-12
+
+
+def test_diverged_guess_never_reaches_the_solver(monkeypatch):
+    pr, ref = physical(duration=3.0)
+    nmpc = NMPC(pr)
+    seen = []
+    real = nmpc.backend.solve
+
+    def solve(w0, *args):
+        seen.append(bool(np.all(np.isfinite(w0))) and nmpc._finite_at(w0, args[1]))
+        return real(w0, *args)
+
+    monkeypatch.setattr(nmpc.backend, "solve", solve)
+    x0 = ref.initial_state()
+    nodes = ref.pose(np.arange(1, pr.horizon_steps + 1) * pr.sample_time)
+    assert nmpc.step(x0, np.asarray(ref.p0), nodes).success
+    nmpc._w = nmpc._w * 1e200  # a wrecked warm start (overflows in the model)
+    nmpc._w[5] = np.nan
+    out = nmpc.step(x0, np.asarray(ref.p0), nodes)
+    assert out.success and all(seen)
+    assert np.all(np.abs(out.plan) <= np.abs(pr.box.hi) + 1e-12)
