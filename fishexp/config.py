@@ -357,7 +357,9 @@ class TrackSpec(_Spec):
     horizon: float = Field(15.0, gt=0, description="prediction horizon Tp [s]")
     control_horizon: float | None = Field(None, gt=0, description="Tc <= Tp [s]; default Tp")
     sample_time: float = Field(1.0, gt=0, description="control period delta [s]")
-    substeps: int = Field(4, ge=1, description="RK4 sub-steps per delta in the prediction")
+    substeps: int | None = Field(
+        4, ge=1, description="RK4 sub-steps per delta in the prediction; null: the fewest that are stable "
+        "at the top speed the input box allows (fast paper_literal fish need 10-20)")
     Q: Weight3 = Field(0.9, description="weight of [e_X, e_Y, e_psi]: scalar or diagonal")
     R: Weight2 = Field(0.001, description="weight of u = (u1, u2) (eq. 43): scalar or diagonal")
     solver: Literal["ipopt", "fatrop", "rti"] = Field("ipopt", description="NMPC solver")
