@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fishexp.config import ExperimentSpec, GridSpec
-from fishexp.model import FishModel, TableI, alpha_to_u
+from fishexp.model import FishModel, TableI, alpha_to_u, both_parametrisations
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.ergodic import ErgodicBasis, TargetPDF
@@ -140,20 +140,6 @@ def track_problem(spec: ExperimentSpec, cache_dir: Path | None = None) -> TrackP
         noise_std=t.noise.std,
         max_consecutive_failures=t.max_consecutive_failures,
     )
-
-
-def both_parametrisations(p: np.ndarray, inputs: str) -> dict[str, np.ndarray]:
-    """``alpha0, alpha_a, u1, u2`` columns from inputs ``p`` (``(n, 2)``) of one parametrisation."""
-    from fishexp.model import u_to_alpha
-
-    p = np.asarray(p, dtype=float)
-    if inputs == "alpha":
-        a0, aa = p[:, 0], p[:, 1]
-        u1, u2 = alpha_to_u(a0, aa)
-    else:
-        u1, u2 = p[:, 0], p[:, 1]
-        a0, aa = u_to_alpha(u1, u2)
-    return {"alpha0": a0, "alpha_a": aa, "u1": u1, "u2": u2}
 
 
 def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> dict[str, np.ndarray]:

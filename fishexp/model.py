@@ -124,6 +124,18 @@ def u_to_alpha(u1: Any, u2: Any) -> tuple[np.ndarray, np.ndarray]:
     return alpha0, alpha_a
 
 
+def both_parametrisations(p: Any, inputs: Inputs) -> dict[str, np.ndarray]:
+    """``alpha0, alpha_a, u1, u2`` from inputs ``p`` (shape ``(n, 2)``) of one parametrisation."""
+    p = np.asarray(p, dtype=float).reshape(-1, 2)
+    if inputs == "alpha":
+        a0, aa = p[:, 0], p[:, 1]
+        u1, u2 = alpha_to_u(a0, aa)
+    else:
+        u1, u2 = p[:, 0], p[:, 1]
+        a0, aa = u_to_alpha(u1, u2)
+    return {"alpha0": a0, "alpha_a": aa, "u1": u1, "u2": u2}
+
+
 @dataclass(frozen=True)
 class FishModel:
     """The averaged fish model of one preset.
