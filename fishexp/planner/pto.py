@@ -248,18 +248,55 @@ def newton_direction(
 _QP_CACHE: dict[tuple[int, int, str], Any] = {}
 
 
-def _qp_solver(nv: int, nc: int, solver: str) -> Any:
-    """Cached convex QP solver (CasADi ``conic``) for ``nv`` variables, identity Hessian and
-    ``nc`` dense rows."""
-    key = (nv, nc, solver)
-    if key not in _QP_CACHE:
+class _BufferedQP:
+    """A cached convex QP solver (CasADi ``conic``) for ``nv`` variables, a dense Hessian and
+    ``nc`` dense rows, called through a CasADi ``FunctionBuffer``: the inputs and outputs are
+    numpy arrays handed over by ``memoryview`` once, so a call copies no data into CasADi
+    (converting a dense numpy array to a ``DM`` costs ~50 ns per entry, more than the solve)."""
+
+    def __init__(self, nv: int, nc: int, solver: str) -> None:
         import casadi as ca
 
-        sp = {"h": ca.Sparsity.diag(nv), "a": ca.Sparsity.dense(nc, nv)}
+        sp = {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)}
         opts: dict[str, Any] = {"error_on_fail": False}
         if solver == "qpoases":
             opts.update(printLevel="none", sparse=False)
-        _QP_CACHE[key] = ca.conic("pto_direction", solver, sp, opts)
+        self.f = ca.conic("pto_direction", solver, sp, opts)
+        self.nv, self.nc = nv, nc
+        self.buf, self.eval = self.f.buffer()
+        self.arg = {n: np.zeros(self.f.nnz_in(i)) for i, n in enumerate(self.f.name_in())}
+        self.arg["lbx"][:] = -np.inf  # no simple bounds
+        self.arg["ubx"][:] = np.inf
+        for i, n in enumerate(self.f.name_in()):
+            self.buf.set_arg(i, memoryview(self.arg[n]))
+        self.res = {n: np.zeros(self.f.nnz_out(i)) for i, n in enumerate(self.f.name_out())}
+        for i, n in enumerate(self.f.name_out()):
+            self.buf.set_res(i, memoryview(self.res[n]))
+
+    def __call__(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+    ) -> np.ndarray | None:
+        """``argmin g.x + 1/2 x^T H x`` s.t. ``lba <= C x <= uba`` (``C`` has at most ``nc``
+        rows; the rest are padded free); ``None`` when the solver fails."""
+        a, k = self.arg, C.shape[0]
+        a["h"][:] = H.reshape(-1)  # symmetric: row- or column-major alike
+        a["g"][:] = g
+        at = a["a"].reshape(self.nv, self.nc)  # CasADi's column-major nonzeros
+        at[:, :k] = C.T
+        at[:, k:] = 0.0
+        a["lba"][:k], a["lba"][k:] = lba, -np.inf
+        a["uba"][:k], a["uba"][k:] = uba, np.inf
+        self.eval()
+        if not self.buf.stats().get("success", False):
+            return None
+        return self.res["x"].copy()
+
+
+def _qp_solver(nv: int, nc: int, solver: str) -> _BufferedQP:
+    """Cached :class:`_BufferedQP` for ``nv`` variables and ``nc`` rows."""
+    key = (nv, nc, solver)
+    if key not in _QP_CACHE:
+        _QP_CACHE[key] = _BufferedQP(nv, nc, solver)
     return _QP_CACHE[key]
 
 
@@ -311,22 +348,16 @@ def constrained_direction(
     rn = np.linalg.norm(Cs, axis=1)
     rn[rn == 0] = 1.0
     Cs, lba, uba = Cs / rn[:, None], lba / rn, uba / rn
-    # In y = L^T x (M = L L^T) the Hessian is the identity: only the rows are passed to the
-    # QP solver (moving dense data into CasADi costs more than the solve itself).
+    # The dense Hessian and only the rows that can matter go to the QP solver (the working
+    # set): start from the rows violated by the unconstrained step or close to their bound
+    # (and those active last time), add any the solution violates, repeat.
     try:
-        L = np.linalg.cholesky(Ms)
+        x = np.linalg.solve(Ms, -gs)
     except np.linalg.LinAlgError:
         return None
-    Linv = np.linalg.inv(L)
-    c = Linv @ gs
-    Cy = Cs @ Linv.T
     nv = Ms.shape[0]
-    # Working set: only the rows that can matter go to the QP solver. Start from the rows
-    # violated by the unconstrained step or close to their bound (and those active last
-    # time), add any the solution violates, repeat.
-    y = -c
     scale = np.maximum(uba - lba, 1e-300)
-    cx = Cy @ y
+    cx = Cs @ x
     work = (cx < lba) | (cx > uba) | (np.minimum(-lba, uba) < QP_NEAR * scale)
     if hint is not None and hint.shape == work.shape:
         work |= hint
@@ -334,36 +365,20 @@ def constrained_direction(
     for _ in range(QP_ROUNDS):
         idx = np.flatnonzero(work)
         if idx.size == 0:
-            return D * (Linv.T @ y)
+            return D * x
         nc = -(-idx.size // 16) * 16  # padded: few distinct solver shapes
-        a = np.zeros((nc, nv))
-        lb, ub = np.full(nc, -np.inf), np.full(nc, np.inf)
-        a[: idx.size], lb[: idx.size], ub[: idx.size] = Cy[idx], lba[idx], uba[idx]
-        solver = _qp_solver(nv, nc, QP_SOLVER)
-        sol = solver(h=_eye(nv), g=c, a=a, lba=lb, uba=ub)
-        if not solver.stats().get("success", False):
+        sol = _qp_solver(nv, nc, QP_SOLVER)(Ms, gs, Cs[idx], lba[idx], uba[idx])
+        if sol is None:
             return None
-        y = np.asarray(sol["x"]).ravel()
-        cx = Cy @ y
+        x = sol
+        cx = Cs @ x
         viol = ((cx < lba - tol) | (cx > uba + tol)) & ~work
         if not viol.any():
             if hint is not None and hint.shape == work.shape:
                 hint[:] = (cx <= lba + 1e-6 * scale) | (cx >= uba - 1e-6 * scale)
-            return D * (Linv.T @ y)
+            return D * x
         work |= viol
     return None
-
-
-_EYE: dict[int, Any] = {}
-
-
-def _eye(n: int) -> Any:
-    """Cached CasADi identity (diagonal sparsity) of size ``n``."""
-    if n not in _EYE:
-        import casadi as ca
-
-        _EYE[n] = ca.DM.eye(n)
-    return _EYE[n]
 
 
 #: Larger condensed systems use the barrier alone (unconstrained step): a dense QP with
@@ -508,7 +523,6 @@ class _Run:
         self.converged = False
         self.error: PlanningError | None = None
         self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
-        self.active: np.ndarray | None = None  # QP rows active at the last direction
 
     @property
     def objective(self) -> float:
@@ -549,9 +563,7 @@ class _Run:
                         break
         dv = None
         if CONSTRAINED and 2 * n <= QP_MAX_VARIABLES:
-            if self.active is None:
-                self.active = np.zeros(2 * n * (len(_bounds(problem).z_index) + 2), bool)
-            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm, self.active)
+            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm)
         if dv is None:
             dv = _pd_solve(M, -g, assume_pd=Hdyn is None and CLIP_BLOCKS)
         pred = -float(g @ dv + 0.5 * dv @ M @ dv)
