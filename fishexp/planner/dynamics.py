@@ -8,6 +8,7 @@ functions are built once per ``(model, inputs, dt, substeps[, N])`` and kept at 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -112,6 +113,59 @@ def _step(model: FishModel, inputs: Inputs, dt: float, substeps: int) -> _Step:
     return _STEP_CACHE[key]
 
 
+class _Buffered:
+    """A CasADi ``Function`` called on numpy arrays through a ``FunctionBuffer``.
+
+    The arguments are copied into preallocated numpy arrays that CasADi reads through
+    ``memoryview`` (and writes the results likewise), so a call converts nothing to ``DM``: the
+    usual ``numpy -> DM -> numpy`` round trip costs ~50 ns per entry, about as much as
+    evaluating the (compiled) RK4 horizon itself. Arguments and results are dense 2-D arrays as
+    ``np.asarray(DM)`` would give (structural zeros of a result are filled in; an argument of
+    one map step's size is repeated over the map, as CasADi does). A lock keeps
+    concurrent callers of one cached function apart.
+    """
+
+    def __init__(self, f: Any) -> None:
+        self.f = f
+        self.buf, self.eval = f.buffer()
+        self.args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        for i in range(f.n_in()):
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"{f.name()}: input {i} is not dense")
+            self.buf.set_arg(i, memoryview(self.args[i]))
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self.shape_out: list[tuple[int, int]] = []
+        self.index_out: list[np.ndarray | None] = []
+        for i in range(f.n_out()):
+            self.buf.set_res(i, memoryview(self.res[i]))
+            sp = f.sparsity_out(i)
+            self.shape_out.append((sp.size1(), sp.size2()))
+            if sp.is_dense():
+                self.index_out.append(None)
+            else:  # column-major positions of the nonzeros
+                rows, cols = sp.get_triplet()
+                self.index_out.append(np.asarray(cols) * sp.size1() + np.asarray(rows))
+        self.lock = threading.Lock()
+
+    def __call__(self, *args: Any) -> list[np.ndarray]:
+        with self.lock:
+            for dst, a in zip(self.args, args, strict=True):
+                a = np.asarray(a, dtype=float)
+                if a.size != dst.size:  # CasADi repeats a matrix across the map
+                    a = np.tile(a.reshape(a.shape[0], -1), (1, dst.size // max(a.size, 1)))
+                dst[:] = a.ravel(order="F")
+            self.eval()
+            out = []
+            for r, (m, k), idx in zip(self.res, self.shape_out, self.index_out, strict=True):
+                if idx is None:
+                    full = r.copy()
+                else:
+                    full = np.zeros(m * k)
+                    full[idx] = r
+                out.append(full.reshape(k, m).T)
+            return out
+
+
 class Horizon:
     """The discrete dynamics over ``N`` intervals, all evaluated with one CasADi call each."""
 
@@ -119,9 +173,9 @@ class Horizon:
         s = _step(model, inputs, dt, substeps)
         self.n = n
         self.F = s.F
-        self._jac = s.FJ.map(n)
-        self._roll = s.F.mapaccum("roll", n)
-        self._proj = s.P.mapaccum("proj", n)
+        self._jac = _Buffered(s.FJ.map(n))
+        self._roll = _Buffered(s.F.mapaccum("roll", n))
+        self._proj = _Buffered(s.P.mapaccum("proj", n))
         self._step = s
         self._hess: Any = None  # built on first use (exact-Hessian option only)
 
@@ -143,7 +197,7 @@ class Horizon:
 
     def rollout(self, z0: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Open-loop simulation from ``z0`` with rates ``w`` (``(N, 2)``): ``(N+1, 8)``."""
-        zs = np.asarray(self._roll(z0, w.T)).T
+        zs = self._roll(z0, w.T)[0].T
         return np.vstack([z0[None, :], zs])
 
     def project(
@@ -202,7 +256,7 @@ def lqr_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.
     one CasADi call (``mapaccum`` over the reversed horizon)."""
     n = A.shape[0]
     if n not in _LQR_CACHE:
-        _LQR_CACHE[n] = _lqr_step().mapaccum("lqr", n)
+        _LQR_CACHE[n] = _Buffered(_lqr_step().mapaccum("lqr", n))
     Ar = np.concatenate(A[::-1], axis=1)  # (8, 8N): blocks A_{N-1} | ... | A_0
     Br = np.concatenate(B[::-1], axis=1)
     _, K = _LQR_CACHE[n](Q, Ar, Br, Q, R)
