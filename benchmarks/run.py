@@ -24,7 +24,7 @@ from common import EXPERIMENTS, ROOT, fmt, machine, ms, pin_threads
 
 pin_threads()  # before numpy / casadi are imported
 
-SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline")
+SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep")
 
 #: Repetition counts. Full: ~8-10 min on the 2-core machine; quick: ~3 min.
 PROFILES: dict[str, dict[str, Any]] = {
@@ -39,6 +39,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "growth_K": [5, 10, 20, 40], "growth_N": [25, 50, 100, 200], "growth_iters": 10,
         "nmpc_duration": 120.0, "nmpc_warmup": 10.0, "nmpc_reps": 3,
         "pipeline_reps": 3,
+        "sweep_cases": 4,
     },
     "quick": {
         "plan_reps": {"paper": {"pto_newton": 2, "pto_newton_1start": 2, "pto_riccati": 2, "direct": 1},
@@ -50,6 +51,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "growth_K": [5, 20], "growth_N": [25, 50, 100], "growth_iters": 5,
         "nmpc_duration": 30.0, "nmpc_warmup": 5.0, "nmpc_reps": 1,
         "pipeline_reps": 1,
+        "sweep_cases": 2,
     },
 }
 
@@ -131,6 +133,12 @@ def run_pipeline(prof: dict[str, Any]) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- keys and goals
+def run_sweep_bench(prof: dict[str, Any]) -> dict[str, Any]:
+    import bench_sweep
+
+    return bench_sweep.bench_sweep(prof["sweep_cases"], log=log)
+
+
 def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
     """The stable keys of the issue (``nmpc.<solver>_median_s``, ``plan.<problem>.<method>_s``...)."""
     k: dict[str, Any] = {}
@@ -187,6 +195,8 @@ def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
         k["pipeline.fishexp_help_s"] = p["startup"]["fishexp_help"]["median_s"]
         k["pipeline.real_time_factor"] = p["real_time_factor"]
         k["pipeline.real_time_factor_incl_build"] = p["real_time_factor_incl_build"]
+    for name, v in res.get("sweep", {}).items():
+        k[f"sweep.{name}"] = v
     return k
 
 
@@ -401,6 +411,8 @@ def main(argv: list[str] | None = None) -> int:
             res["dompc"] = run_dompc(prof)
         elif sec == "pipeline":
             res["pipeline"] = run_pipeline(prof)
+        elif sec == "sweep":
+            res["sweep"] = run_sweep_bench(prof)
         res["section_wall_s"][sec] = time.perf_counter() - t0
         _write(out, res)  # partial results survive a crash in a later section
     res["total_wall_s"] = time.perf_counter() - t_all
@@ -423,6 +435,15 @@ def main(argv: list[str] | None = None) -> int:
             node.setdefault(rest, v)
     _write(out, res)
     print_tables(res, keys, console)
+    if "sweep" in res:
+        sw = res["sweep"]
+        console.print(
+            f"Sweep engines, {sw['cases']} smoke cases of {sw['case_s']:.2f} s, one worker each: "
+            f"overhead per case: pool {sw['pool_overhead_per_case_s'] * 1e3:.0f} ms "
+            f"({sw['pool_overhead_pct']:.1f}%), Dask {sw['dask_overhead_per_case_s'] * 1e3:.0f} ms "
+            f"({sw['dask_overhead_pct']:.1f}%); fixed cost per sweep (worker start, cold solvers): "
+            f"pool {sw['pool_fixed_s']:.2f} s, Dask {sw['dask_fixed_s']:.2f} s "
+            f"(+ LocalCluster start {sw['dask_cluster_start_s']:.2f} s)")
     console.print(f"total {res['total_wall_s']:.1f} s; JSON: {out}")
     return 0
 

@@ -214,7 +214,21 @@ def _case_error(case_dir: Path) -> str | None:
 
 
 # ----------------------------------------------------------------------------- engines
-Submit = Callable[[Case], Any]
+def warm_worker() -> None:
+    """Import what every case needs once per worker process (casadi, matplotlib: ~1 s), so the
+    first case of each worker does not pay it."""
+    for k, v in SINGLE_THREAD_ENV.items():
+        os.environ.setdefault(k, v)
+    import casadi  # noqa: F401
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot
+
+    import fishexp.closed_loop
+    import fishexp.commands
+    import fishexp.planner.pto
+    import fishexp.report  # noqa: F401
 
 
 def _local_engine(workers: int) -> Any:
@@ -222,7 +236,8 @@ def _local_engine(workers: int) -> Any:
     import multiprocessing as mp
 
     os.environ.update({k: os.environ.get(k, v) for k, v in SINGLE_THREAD_ENV.items()})
-    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"))
+    return cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("forkserver"),
+                                  initializer=warm_worker)
 
 
 def _dask_client(address: str) -> Any:
@@ -311,10 +326,15 @@ def run_sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int, int, int], None] | None = None,
+    engine: Literal["serial", "pool", "dask"] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run the sweep's pending cases into ``out``; returns one row per case.
 
-    ``progress(done, failed, skipped, total)`` is called as cases finish."""
+    The engine is Dask when ``scheduler`` is given, else a process pool when ``workers > 1``,
+    else serial in this process; ``engine`` forces one (``"pool"`` with one worker measures the
+    pool's overhead). ``progress(done, failed, skipped, total)`` is called as cases finish."""
+    if engine is None:
+        engine = "dask" if scheduler is not None else "pool" if (workers or 1) > 1 else "serial"
     prepare_out(sweep, out)
     rows: dict[str, dict[str, Any]] = {}
     pending: list[Case] = []
@@ -337,7 +357,8 @@ def run_sweep(
         status = read_run_status(case_dir) if result["status"] == "ok" else "failed"
         flat = flatten(result.get("metrics") or _case_metrics(case_dir))
         rows[case.key] = {"status": status or "failed", "flat": flat,
-                          "error": result.get("error") or _case_error(case_dir), "skipped": False}
+                          "error": result.get("error") or _case_error(case_dir), "skipped": False,
+                          "wall_time_s": result.get("wall_time_s")}
         counts["done" if status == "ok" else "failed"] += 1
         write_summary(out, sweep, rows)
         if progress is not None:
@@ -348,18 +369,21 @@ def run_sweep(
     if not pending:
         return rows
     command = sweep.spec.command
-    if scheduler is not None:
+    if engine == "dask":
+        if scheduler is None:
+            raise InputError("the dask engine needs a scheduler address")
         client = _dask_client(scheduler)
         try:
             from dask.distributed import as_completed
 
+            client.run(warm_worker)
             futures = {client.submit(run_case, c.config, command, str(out / "cases" / c.key), pure=False): c
                        for c in pending}
             for future in as_completed(futures):
                 record(futures[future], _future_result(future))
         finally:
             client.close()
-    elif (workers or 1) <= 1:
+    elif engine == "serial":
         for case in pending:
             record(case, run_case(case.config, command, str(out / "cases" / case.key)))
     else:
