@@ -89,3 +89,40 @@ def test_simulate_rejects_inputs_outside_the_box(experiments: Path, tmp_path: Pa
                                  "--out", str(tmp_path / "o")])
     assert result.exit_code == 2 and "alpha_a" in result.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_planning_failure_exits_1_and_marks_the_run_failed(experiments: Path, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.planner as planner
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise planner.PlanningError("line search cannot decrease J")
+
+    monkeypatch.setattr(planner, "solve", fail)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["plan", str(experiments / "smoke.yaml"), "--out", str(out), "-q"])
+    assert result.exit_code == 1
+    assert "planning failed: line search cannot decrease J" in result.stderr
+    assert "Traceback" not in result.output
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "failed" and "line search" in info["error"]
+
+
+def test_a_tracking_failure_exits_1_and_keeps_the_plan(experiments: Path, tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.closed_loop as closed_loop
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise closed_loop.TrackingError("NMPC solver failed 6 times in a row")
+
+    monkeypatch.setattr(closed_loop, "simulate_closed_loop", fail)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(experiments / "smoke.yaml"), "--out", str(out), "-q"])
+    assert result.exit_code == 1 and "tracking failed" in result.stderr
+    assert json.loads((out / "run.json").read_text())["status"] == "failed"
+    assert (out / "plan.csv").is_file() and not (out / "track.csv").exists()
+
+
+def test_track_refuses_a_failed_or_missing_plan(experiments: Path, tmp_path: Path) -> None:
+    result = runner.invoke(app, ["track", str(experiments / "smoke.yaml"), "--plan", str(tmp_path / "nope")])
+    assert result.exit_code == 2 and "no such file" in result.stderr
