@@ -90,7 +90,7 @@ class DoMpcTracker:
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-            "ipopt.tol": 1e-6, "ipopt.linear_solver": "mumps",
+            "ipopt.tol": float(getattr(problem, "tol", 1e-6)), "ipopt.linear_solver": "mumps",
             "ipopt.max_iter": int(problem.max_iterations),
             "record_time": True,  # so that stats() has t_wall_total (the solver's own time)
         }

@@ -196,6 +196,20 @@ class TrackProblem:
         (every later step does exactly one).
     max_iterations
         Iteration limit of ipopt and fatrop.
+    tol
+        Convergence tolerance of ipopt and fatrop (their ``tol``).
+    rti_iterations
+        Gauss-Newton SQP iterations per control step of the ``rti`` solver (1: pure real-time
+        iteration). More iterations stop early once the step is below ``rti_step_tol``.
+    rti_step_tol
+        Early stop of the Gauss-Newton iterations: largest entry of the step.
+    rti_regularization
+        Levenberg-Marquardt term ``rho I`` added to the Gauss-Newton Hessian of ``rti`` (0: plain
+        Gauss-Newton). It damps the step of each QP without moving the fixed point of the
+        iterations (a KKT point of the same NLP). Under the plant's K_moment mismatch the optimum
+        chatters between the bias bounds and one full Gauss-Newton step per control period
+        follows it badly (18 cm RMSE on the benchmark's figure-eight); ``0.2`` gives 4 cm at the
+        same ~0.7 ms per step (``benchmarks/README.md``).
     """
 
     controller: FishModel
@@ -219,6 +233,10 @@ class TrackProblem:
     max_consecutive_failures: int = 5
     rti_initial_iterations: int = 10
     max_iterations: int = 200
+    tol: float = 1e-6
+    rti_iterations: int = 1
+    rti_step_tol: float = 1e-6
+    rti_regularization: float = 0.0
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -263,6 +281,16 @@ class TrackProblem:
             put("cache_dir", Path(self.cache_dir))
         if int(self.max_consecutive_failures) < 0:
             raise ValueError("max_consecutive_failures must be >= 0")
+        if not self.tol > 0:
+            raise ValueError("tol must be positive")
+        if int(self.rti_iterations) < 1:
+            raise ValueError("rti_iterations must be >= 1")
+        put("rti_iterations", int(self.rti_iterations))
+        if not self.rti_step_tol > 0:
+            raise ValueError("rti_step_tol must be positive")
+        if not (math.isfinite(self.rti_regularization) and self.rti_regularization >= 0):
+            raise ValueError("rti_regularization must be finite and >= 0")
+        put("rti_regularization", float(self.rti_regularization))
 
     @property
     def steps_per_sample(self) -> int:
@@ -274,13 +302,14 @@ class TrackProblem:
         return (
             FORMULATION_VERSION, self.controller, self.inputs, self.box, float(self.sample_time),
             self.horizon_steps, self.control_horizon_steps, self.substeps, self.Q, self.R,
-            self.solver,
+            self.solver, *(("rti_regularization", self.rti_regularization)
+                           if self.solver == "rti" and self.rti_regularization else ()),
         )
 
     def solver_key(self) -> tuple[Any, ...]:
         """Everything the built solver depends on (not the plant, noise, duration, ...): the key
         of the in-process solver cache."""
-        return (*self.formulation_key(), self.max_iterations, self.rti_initial_iterations)
+        return (*self.formulation_key(), self.max_iterations, self.rti_initial_iterations, self.tol)
 
 
 @dataclass(frozen=True, eq=False)
@@ -466,7 +495,7 @@ class _NlpBackend(_Backend):
             opts = {
                 **common,
                 "ipopt": {
-                    "tol": 1e-6, "print_level": 0, "sb": "yes", "linear_solver": "mumps",
+                    "tol": problem.tol, "print_level": 0, "sb": "yes", "linear_solver": "mumps",
                     "max_iter": problem.max_iterations,
                 },
             }
@@ -476,7 +505,7 @@ class _NlpBackend(_Backend):
                 **common,
                 "structure_detection": "auto",
                 "equality": tr.equality,
-                "fatrop": {"tol": 1e-6, "print_level": 0, "max_iter": problem.max_iterations},
+                "fatrop": {"tol": problem.tol, "print_level": 0, "max_iter": problem.max_iterations},
             }
         # ipopt also gets a primal-dual warm-started twin: with the shifted multipliers and a
         # small initial barrier parameter it needs ~40% fewer iterations (9 vs 15 per step
@@ -556,6 +585,9 @@ class _RtiBackend(_Backend):
         tr = self.tr = _Transcription(problem)
         Jr = ca.jacobian(tr.r, tr.w)
         H = 2.0 * ca.mtimes(Jr.T, Jr)
+        if problem.rti_regularization > 0:
+            # Levenberg-Marquardt: damps the full Gauss-Newton steps (bang-bang optima).
+            H = H + problem.rti_regularization * ca.MX.eye(tr.w.numel())
         grad = 2.0 * ca.mtimes(Jr.T, tr.r)
         A = ca.jacobian(tr.g, tr.w)
         qp_data = ca.Function(
@@ -732,7 +764,11 @@ class NMPC:
         t0 = time.perf_counter()
         try:
             if pr.solver == "rti" and (first or not self.warm_start):
-                w, lam_out, ok, status, iters, cost = self._rti_iterate(w0, P, lbw, ubw)
+                w, lam_out, ok, status, iters, cost = self._rti_iterate(
+                    w0, P, lbw, ubw, max(pr.rti_initial_iterations, pr.rti_iterations))
+            elif pr.solver == "rti" and pr.rti_iterations > 1:
+                w, lam_out, ok, status, iters, cost = self._rti_iterate(
+                    w0, P, lbw, ubw, pr.rti_iterations)
             else:
                 w, lam_out, ok, status, iters, cost = self.backend.solve(w0, lam, P, lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(w))) and math.isfinite(cost)
@@ -758,17 +794,20 @@ class NMPC:
         return bool(np.all(np.isfinite(np.asarray(g)))) and math.isfinite(float(f))
 
     def _rti_iterate(
-        self, w0: np.ndarray, P: np.ndarray, lbw: np.ndarray, ubw: np.ndarray
+        self, w0: np.ndarray, P: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, iterations: int
     ) -> tuple[np.ndarray, dict[str, np.ndarray], bool, str, int, float]:
-        """Several Gauss-Newton steps (first RTI step only: a cold guess needs them)."""
+        """Up to ``iterations`` full Gauss-Newton SQP steps (one hpipm QP each), stopping once
+        the largest entry of a step is below ``rti_step_tol``: the first step of a run (a cold
+        guess) and every step with ``rti_iterations > 1``."""
         w, out = w0, None
-        for i in range(max(1, self.problem.rti_initial_iterations)):
+        tol = self.problem.rti_step_tol
+        for i in range(max(1, iterations)):
             w_new, lam, ok, status, _, cost = self.backend.solve(w, None, P, lbw, ubw)
             if not ok:
                 return w_new, lam, ok, status, i + 1, cost
             step = float(np.max(np.abs(w_new - w)))
             w, out = w_new, (w_new, lam, ok, status, i + 1, cost)
-            if step < 1e-8:
+            if step < tol:
                 break
         assert out is not None
         return out

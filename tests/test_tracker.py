@@ -379,3 +379,53 @@ def test_diverged_guess_never_reaches_the_solver(monkeypatch):
     out = nmpc.step(x0, np.asarray(ref.p0), nodes)
     assert out.success and all(seen)
     assert np.all(np.abs(out.plan) <= np.abs(pr.box.hi) + 1e-12)
+
+
+# ---------------------------------------------------------------------------- Gauss-Newton SQP
+def _first_step(problem, ref):
+    nmpc = NMPC(problem)
+    x0 = ref.initial_state()
+    x0[3:6] += np.asarray(problem.initial_offset)
+    return nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, problem.horizon_steps + 1.0)))
+
+
+def test_sqp_options_validation_and_keys():
+    pr, _ = physical(solver="rti")
+    assert pr.rti_iterations == 1 and pr.rti_regularization == 0.0  # default: pure RTI
+    for name, bad in (("rti_iterations", 0), ("rti_regularization", -1.0),
+                      ("rti_regularization", math.inf), ("rti_step_tol", 0.0), ("tol", 0.0)):
+        with pytest.raises(ValueError, match=name):
+            replace(pr, **{name: bad})
+    # The regularisation is compiled into the QP data (JIT cache key); it is irrelevant to ipopt.
+    assert replace(pr, rti_regularization=0.2).formulation_key() != pr.formulation_key()
+    ip, _ = physical(solver="ipopt")
+    assert replace(ip, rti_regularization=0.2).formulation_key() == ip.formulation_key()
+    assert replace(pr, rti_iterations=3).formulation_key() == pr.formulation_key()
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.01])
+def test_gauss_newton_iterations_converge_to_the_ipopt_solution(rho):
+    """Iterated (and Levenberg-Marquardt damped) Gauss-Newton QPs have the NLP's KKT point as
+    their fixed point: the same first input and cost as ipopt on the same OCP."""
+    pr, ref = physical(solver="ipopt", tol=1e-10)
+    ip = _first_step(pr, ref)
+    sqp = _first_step(replace(pr, solver="rti", rti_initial_iterations=1, rti_iterations=200,
+                              rti_step_tol=1e-9, rti_regularization=rho), ref)
+    one = _first_step(replace(pr, solver="rti", rti_initial_iterations=1), ref)
+    assert ip.success and sqp.success and one.success
+    if rho == 0.0:
+        assert 1 < sqp.iterations < 200  # stopped by the step test (damped steps converge slower)
+    assert sqp.cost == pytest.approx(ip.cost, rel=1e-3)
+    assert np.allclose(sqp.p, ip.p, atol=5e-3)
+    assert one.iterations == 1 and abs(one.cost - ip.cost) > 1e-3 * ip.cost
+
+
+def test_rti_iterations_per_step_in_closed_loop():
+    pr, ref = physical(solver="rti", duration=10.0, rti_iterations=3, rti_regularization=0.2)
+    res = run(pr, ref)
+    iters = [row["iterations"] for row in res.solver_log]
+    assert res.n_failures == 0
+    assert max(iters[1:]) <= 3 and min(iters[1:]) >= 1
+    m = track_metrics(pr, res)
+    assert m["max_rate_violation"] <= 1e-9 and m["max_input_violation"] <= 1e-9
+    assert m["rmse_position"] < 0.06
