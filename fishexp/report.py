@@ -36,6 +36,21 @@ def _rate_bounds(spec: ExperimentSpec, inputs: str) -> dict[str, tuple[float, fl
     return {"w1": tuple(c.du1), "w2": tuple(c.du2)}
 
 
+def _rate_label(inputs: str) -> str:
+    return "d(alpha0, alpha_a)/dt [rad/s]" if inputs == "alpha" else "d(u1, u2)/dt [1/s]"
+
+
+def _applied_rates(spec: ExperimentSpec, track: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Changes of the held inputs between control updates divided by delta (the rate limit's
+    quantity), one value per control period."""
+    step = max(1, round(spec.track.sample_time / spec.track.sim_dt))
+    cols = ("alpha0", "alpha_a") if spec.track.inputs == "alpha" else ("u1", "u2")
+    held = {c: track[c][:-1:step] for c in cols}
+    t = track["t"][:-1:step]
+    rates = {f"w{i + 1}": np.diff(held[c]) / spec.track.sample_time for i, c in enumerate(cols)}
+    return {"t": t[1:], **rates}
+
+
 def draw(run_dir: Path) -> list[Path]:
     """Draw every figure whose data the run directory holds; returns the files written."""
     run_dir = Path(run_dir)
@@ -57,7 +72,7 @@ def draw(run_dir: Path) -> list[Path]:
                                   out / "plan_inputs.png"))
         rates = _rate_bounds(spec, spec.plan.inputs)
         names = ("w1", "w2")
-        label = "d(alpha0, alpha_a)/dt [rad/s]" if spec.plan.inputs == "alpha" else "d(u1, u2)/dt [1/s]"
+        label = _rate_label(spec.plan.inputs)
         written.append(plots.save(plots.rates_figure(plan, names, rates, f"planned rates {label}"),
                                   out / "plan_rates.png"))
         if (run_dir / "plan_iterations.csv").exists():
@@ -69,6 +84,11 @@ def draw(run_dir: Path) -> list[Path]:
         written.append(plots.save(plots.errors_figure(track), out / "tracking_errors.png"))
         written.append(plots.save(plots.inputs_figure(track, _bounds(spec), "applied inputs", step=True),
                                   out / "track_inputs.png"))
+        written.append(plots.save(
+            plots.rates_figure(_applied_rates(spec, track), ("w1", "w2"),
+                               _rate_bounds(spec, spec.track.inputs),
+                               "applied input changes / delta " + _rate_label(spec.track.inputs)),
+            out / "track_rates.png"))
         if (run_dir / "track_solver.csv").exists():
             solver = read_csv(run_dir / "track_solver.csv")
             written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))

@@ -121,7 +121,7 @@ def test_run_json_ok_and_files_present(run_dir) -> None:
                  "track_solver.csv"):
         assert (out / name).is_file(), name
     for fig in ("pdf_surface", "plan", "tracking", "tracking_errors", "plan_inputs", "track_inputs",
-                "plan_convergence"):
+                "plan_convergence", "track_rates"):
         assert (out / "figures" / f"{fig}.png").is_file(), fig
 
 
