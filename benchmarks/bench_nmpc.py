@@ -27,11 +27,29 @@ from typing import Any
 import numpy as np
 from common import EXPERIMENTS, stats
 
-CONFIGS: tuple[tuple[str, str, bool], ...] = (
+#: Levenberg-Marquardt damping of the ``rti`` variants below (``TrackProblem.rti_regularization``).
+RTI_LM = 0.2
+
+#: ``(name, solver, jit)`` or ``(name, solver, jit, TrackProblem overrides)``. The first six are
+#: the SPEC's solvers with the spec's defaults; ``rti_lm*``: RTI with the Gauss-Newton Hessian
+#: damped by ``RTI_LM * I`` (still one QP per step); ``sqp3_lm_jit``: three such QPs per step.
+CONFIGS: tuple[tuple[Any, ...], ...] = (
     ("ipopt", "ipopt", False), ("ipopt_jit", "ipopt", True),
     ("fatrop", "fatrop", False), ("fatrop_jit", "fatrop", True),
     ("rti", "rti", False), ("rti_jit", "rti", True),
+    ("rti_lm", "rti", False, {"rti_regularization": RTI_LM}),
+    ("rti_lm_jit", "rti", True, {"rti_regularization": RTI_LM}),
+    ("sqp3_lm_jit", "rti", True, {"rti_regularization": RTI_LM, "rti_iterations": 3}),
 )
+
+#: Start offsets ``(dX, dY, dpsi)`` of the extra closed loops behind ``rmse_offsets``: the closed
+#: loop under the K_moment mismatch is very sensitive (do-mpc's RMSE ranges 4.5-7.7 cm over these
+#: four starts), so one run's RMSE does not rank the controllers. The first is the spec's offset.
+OFFSETS: tuple[tuple[float, float, float], ...] = (
+    (-0.05, 0.05, 0.2), (0.05, -0.05, -0.2), (0.0, 0.1, 0.0), (-0.1, 0.0, 0.3),
+)
+#: Run the extra offsets (``rmse_offsets``, ``rmse_offsets_mean``); off in the smoke test.
+RUN_OFFSETS = True
 
 #: Figure-eight: centre of the paper's PDF, 1.0 m x 0.5 m, one lap in PERIOD s. Peak speed
 #: 3.7 cm/s (the corrected fish tops out at 6.3 cm/s), tightest radius 0.5 m (> 0.125 m).
@@ -90,6 +108,24 @@ def _clear_solver_cache() -> None:
     nmpc._SOLVER_CACHE.clear()
 
 
+def _offset_rmses(run_one: Any, problem: Any, first: Any) -> dict[str, Any]:
+    """Position RMSE from every start of :data:`OFFSETS` (the first run is reused when its
+    offset is the problem's)."""
+    from fishexp.closed_loop import track_metrics
+
+    if not RUN_OFFSETS:
+        return {}
+    out = []
+    for off in OFFSETS:
+        if np.allclose(off, problem.initial_offset):
+            out.append(track_metrics(problem, first)["rmse_position"])
+        else:
+            pr = dataclasses.replace(problem, initial_offset=off)
+            out.append(track_metrics(pr, run_one(pr))["rmse_position"])
+    return {"rmse_offsets": out, "rmse_offsets_mean": float(np.mean(out)),
+            "rmse_offsets_max": float(np.max(out))}
+
+
 def _summarise(runs: list[Any], problem: Any, walls: list[float]) -> dict[str, Any]:
     from fishexp.closed_loop import track_metrics
 
@@ -121,8 +157,8 @@ def bench_fishexp(duration: float, warmup: float, reps: int, cache_dir: Path | N
     ref = figure_eight(duration + base.horizon_steps * base.sample_time + 10.0)
     timed = _timed_controller_class()
     out: dict[str, Any] = {"cache_dir": str(cache), "fresh_cache": own_cache}
-    for name, solver, jit in configs:
-        pr = dataclasses.replace(base, solver=solver, jit=jit)
+    for name, solver, jit, *extra in configs:
+        pr = dataclasses.replace(base, solver=solver, jit=jit, **(extra[0] if extra else {}))
         _clear_solver_cache()
         t0 = time.perf_counter()
         ctrl = timed(pr)
@@ -146,11 +182,17 @@ def bench_fishexp(duration: float, warmup: float, reps: int, cache_dir: Path | N
             for _ in range(reps):
                 runs.append(simulate_closed_loop(pr, ref, np.random.default_rng(0), controller=ctrl))
             entry.update(_summarise(runs, pr, ctrl.step_walls))
+            entry["overrides"] = dict(extra[0]) if extra else {}
+            entry.update(_offset_rmses(
+                lambda p, c=ctrl: simulate_closed_loop(p, ref, np.random.default_rng(0), controller=c),
+                pr, runs[-1]))
         except TrackingError as exc:
             entry["error"] = str(exc)
         log(f"  nmpc {name:11s} median {1e3 * (entry.get('median_s') or math.nan):7.3f} ms  "
             f"p95 {1e3 * (entry.get('p95_s') or math.nan):7.3f} ms  rmse "
-            f"{100 * (entry.get('rmse') or math.nan):.2f} cm  build {entry['first_build_wall_s']:.2f} s "
+            f"{100 * (entry.get('rmse') or math.nan):.2f} cm (mean over starts "
+            f"{100 * (entry.get('rmse_offsets_mean') or math.nan):.2f})  "
+            f"build {entry['first_build_wall_s']:.2f} s "
             f"(compile {entry['compile_s']:.2f} s)")
         out[name] = entry
     return out
@@ -175,8 +217,17 @@ def bench_dompc(duration: float, warmup: float, reps: int, log: Any = print) -> 
              "rate_limit": "augmented previous-input states + hard set_nl_cons",
              "transcription": "discrete model (RK4, same substeps), multiple shooting",
              **_summarise(runs, base, walls)}
+    def run_one(pr: Any) -> Any:
+        tracker.problem = pr  # only the initial offset differs; the MPC itself is unchanged
+        try:
+            return dt.simulate(tracker, ref)
+        finally:
+            tracker.problem = base
+
+    entry.update(_offset_rmses(run_one, base, runs[-1]))
     solver_walls = [row["solver_wall_s"] for r in runs for row in r.solver_log]
     entry["solver_wall_median_s"] = stats(solver_walls)["median"]
     log(f"  nmpc {'dompc':11s} median {1e3 * entry['median_s']:7.3f} ms  p95 {1e3 * entry['p95_s']:7.3f} ms"
-        f"  rmse {100 * entry['rmse']:.2f} cm  build {build:.2f} s")
+        f"  rmse {100 * entry['rmse']:.2f} cm (mean over starts "
+        f"{100 * (entry.get('rmse_offsets_mean') or math.nan):.2f})  build {build:.2f} s")
     return entry
