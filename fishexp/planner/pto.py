@@ -245,7 +245,7 @@ def newton_direction(
     return (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2)
 
 
-_QP_CACHE: dict[tuple[int, int, str], Any] = {}
+_QP_CACHE: dict[tuple[int, int, str, bool], Any] = {}
 
 
 class _BufferedQP:
@@ -254,10 +254,11 @@ class _BufferedQP:
     numpy arrays handed over by ``memoryview`` once, so a call copies no data into CasADi
     (converting a dense numpy array to a ``DM`` costs ~50 ns per entry, more than the solve)."""
 
-    def __init__(self, nv: int, nc: int, solver: str) -> None:
+    def __init__(self, nv: int, nc: int, solver: str, identity: bool = False) -> None:
         import casadi as ca
 
-        sp = {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)}
+        h = ca.Sparsity.diag(nv) if identity else ca.Sparsity.dense(nv, nv)
+        sp = {"h": h, "a": ca.Sparsity.dense(nc, nv)}
         opts: dict[str, Any] = {"error_on_fail": False}
         if solver == "qpoases":
             opts.update(printLevel="none", sparse=False)
@@ -265,6 +266,7 @@ class _BufferedQP:
         self.nv, self.nc = nv, nc
         self.buf, self.eval = self.f.buffer()
         self.arg = {n: np.zeros(self.f.nnz_in(i)) for i, n in enumerate(self.f.name_in())}
+        self.arg["h"][:] = 1.0  # the identity unless a dense Hessian is passed
         self.arg["lbx"][:] = -np.inf  # no simple bounds
         self.arg["ubx"][:] = np.inf
         for i, n in enumerate(self.f.name_in()):
@@ -274,12 +276,15 @@ class _BufferedQP:
             self.buf.set_res(i, memoryview(self.res[n]))
 
     def __call__(
-        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray
+        self, H: np.ndarray | None, g: np.ndarray, C: np.ndarray, lba: np.ndarray,
+        uba: np.ndarray,
     ) -> np.ndarray | None:
         """``argmin g.x + 1/2 x^T H x`` s.t. ``lba <= C x <= uba`` (``C`` has at most ``nc``
-        rows; the rest are padded free); ``None`` when the solver fails."""
+        rows; the rest are padded free; ``H = None``: the identity of an ``identity``
+        solver); ``None`` when the solver fails."""
         a, k = self.arg, C.shape[0]
-        a["h"][:] = H.reshape(-1)  # symmetric: row- or column-major alike
+        if H is not None:
+            a["h"][:] = H.reshape(-1)  # symmetric: row- or column-major alike
         a["g"][:] = g
         at = a["a"].reshape(self.nv, self.nc)  # CasADi's column-major nonzeros
         at[:, :k] = C.T
@@ -292,11 +297,11 @@ class _BufferedQP:
         return self.res["x"].copy()
 
 
-def _qp_solver(nv: int, nc: int, solver: str) -> _BufferedQP:
+def _qp_solver(nv: int, nc: int, solver: str, identity: bool = False) -> _BufferedQP:
     """Cached :class:`_BufferedQP` for ``nv`` variables and ``nc`` rows."""
-    key = (nv, nc, solver)
+    key = (nv, nc, solver, identity)
     if key not in _QP_CACHE:
-        _QP_CACHE[key] = _BufferedQP(nv, nc, solver)
+        _QP_CACHE[key] = _BufferedQP(nv, nc, solver, identity)
     return _QP_CACHE[key]
 
 
@@ -348,14 +353,22 @@ def constrained_direction(
     rn = np.linalg.norm(Cs, axis=1)
     rn[rn == 0] = 1.0
     Cs, lba, uba = Cs / rn[:, None], lba / rn, uba / rn
-    # The dense Hessian and only the rows that can matter go to the QP solver (the working
-    # set): start from the rows violated by the unconstrained step or close to their bound
-    # (and those active last time), add any the solution violates, repeat.
+    # Only the rows that can matter go to the QP solver (the working set): start from the rows
+    # violated by the unconstrained step or close to their bound (and those active last
+    # time), add any the solution violates, repeat. QP_IDENTITY: in y = L^T x (Ms = L L^T)
+    # the Hessian is the identity and only the working rows C L^-T are formed (daqp then
+    # skips its own factorisation and its per-row transformation: ~2x faster at N = 200).
+    nv = Ms.shape[0]
+    Linv = None
     try:
-        x = np.linalg.solve(Ms, -gs)
+        if QP_IDENTITY:
+            Linv = np.linalg.inv(np.linalg.cholesky(Ms))
+            c = Linv @ gs
+            x = -(Linv.T @ c)
+        else:
+            x = np.linalg.solve(Ms, -gs)
     except np.linalg.LinAlgError:
         return None
-    nv = Ms.shape[0]
     scale = np.maximum(uba - lba, 1e-300)
     cx = Cs @ x
     work = (cx < lba) | (cx > uba) | (np.minimum(-lba, uba) < QP_NEAR * scale)
@@ -367,10 +380,17 @@ def constrained_direction(
         if idx.size == 0:
             return D * x
         nc = -(-idx.size // 16) * 16  # padded: few distinct solver shapes
-        sol = _qp_solver(nv, nc, QP_SOLVER)(Ms, gs, Cs[idx], lba[idx], uba[idx])
-        if sol is None:
-            return None
-        x = sol
+        if Linv is not None:
+            sol = _qp_solver(nv, nc, QP_SOLVER, True)(None, c, Cs[idx] @ Linv.T, lba[idx],
+                                                      uba[idx])
+            if sol is None:
+                return None
+            x = Linv.T @ sol
+        else:
+            sol = _qp_solver(nv, nc, QP_SOLVER)(Ms, gs, Cs[idx], lba[idx], uba[idx])
+            if sol is None:
+                return None
+            x = sol
         cx = Cs @ x
         viol = ((cx < lba - tol) | (cx > uba + tol)) & ~work
         if not viol.any():
@@ -387,6 +407,8 @@ QP_MAX_VARIABLES = 400
 SINGLE_THREAD_MAX_N = 200  # one BLAS thread up to this horizon (small products)
 QP_NEAR = 0.2  # rows whose slack is below this fraction of their range join the working set
 QP_ROUNDS = 6
+QP_IDENTITY = True  # solve the QP in Cholesky coordinates (identity Hessian)
+QP_HINT = False  # start the working set with the rows active at the previous direction
 
 
 def _pd_solve(M: np.ndarray, rhs: np.ndarray, assume_pd: bool = False) -> np.ndarray:
@@ -523,6 +545,7 @@ class _Run:
         self.converged = False
         self.error: PlanningError | None = None
         self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
+        self.active: np.ndarray | None = None  # QP rows active at the last direction (QP_HINT)
 
     @property
     def objective(self) -> float:
@@ -563,7 +586,10 @@ class _Run:
                         break
         dv = None
         if CONSTRAINED and 2 * n <= QP_MAX_VARIABLES:
-            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm)
+            if QP_HINT and self.active is None:
+                self.active = np.zeros(n * (len(_bounds(problem).z_index) + 2), bool)
+            hint = self.active if QP_HINT else None
+            dv = constrained_direction(problem, self.z, self.w, M, g, Sm, Tm, hint)
         if dv is None:
             dv = _pd_solve(M, -g, assume_pd=Hdyn is None and CLIP_BLOCKS)
         pred = -float(g @ dv + 0.5 * dv @ M @ dv)
