@@ -12,6 +12,7 @@ metrics of SPEC §7.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -193,7 +194,18 @@ class _Bounds:
     w_width: np.ndarray
 
 
+_BOUNDS_CACHE: weakref.WeakKeyDictionary[PlanProblem, _Bounds] = weakref.WeakKeyDictionary()
+
+
 def _bounds(problem: PlanProblem) -> _Bounds:
+    """The barrier edges of ``problem`` (cached per problem: it is immutable)."""
+    b = _BOUNDS_CACHE.get(problem)
+    if b is None:
+        b = _BOUNDS_CACHE[problem] = _make_bounds(problem)
+    return b
+
+
+def _make_bounds(problem: PlanProblem) -> _Bounds:
     box, m = problem.box, problem.barrier_margin
     idx, lo, hi = [6, 7], list(box.lo), list(box.hi)
     if problem.domain_barrier:

@@ -448,6 +448,8 @@ def _ramp_rates(problem: PlanProblem, target: np.ndarray) -> np.ndarray:
     p = problem.z0[6:8].copy()
     w = np.zeros((n, 2))
     for i in range(n):
+        if np.array_equal(p, target):  # arrived: the remaining rates are exactly zero
+            break
         w[i] = np.clip((target - p) / dt, rlo, rhi)
         p = p + dt * w[i]
     return w
@@ -681,15 +683,22 @@ class _Run:
             self._finish(True, "relative objective change below 1e-10")
 
 
-def _starts(ctx: _Context, by_priority: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+def _starts(
+    ctx: _Context, by_priority: bool = False, limit: int | None = None
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Distinct finite initial guesses (the user's only, when given): lowest objective first,
-    or in the priority order of :func:`candidate_rates` (``by_priority``, the multi-start)."""
+    or in the priority order of :func:`candidate_rates` (``by_priority``, the multi-start;
+    then only the first ``limit`` distinct ones are simulated)."""
     problem = ctx.problem
     if problem.initial_rates is not None:
         w = np.asarray(problem.initial_rates, float)
         return [(ctx.hz.rollout(problem.z0, w), w)]
     scored = []
     for w in candidate_rates(problem):
+        if by_priority and limit is not None and len(scored) >= limit:
+            break
+        if by_priority and any(np.array_equal(w, s[3]) for s in scored):
+            continue  # a duplicate (e.g. a zero-turn target = the zero rates)
         z = ctx.hz.rollout(problem.z0, w)
         if not np.all(np.isfinite(z)):
             continue
@@ -731,7 +740,7 @@ def _solve_pto(problem: PlanProblem, callback: Callback | None = None) -> PlanRe
     )
     multi = problem.descent == "newton" and problem.initial_rates is None and n_starts > 1
     # One start: the lowest-J candidate (as riccati and direct); several: by priority.
-    starts = _starts(ctx, by_priority=multi)
+    starts = _starts(ctx, by_priority=multi, limit=n_starts if multi else None)
     if not starts:
         raise PlanningError("pto: every initial guess gives a non-finite trajectory")
     check_finite("pto initial guess", *starts[0])
