@@ -55,6 +55,7 @@ SATURATE = True  # saturate rates in the projection (inputs and rates stay in th
 CLIP_BLOCKS = True  # clip the ergodic 2x2 blocks PSD (else: shift M to PD)
 EXACT_HESSIAN = False  # add the dynamics' second-order term (Lagrangian Hessian)
 EXPAND = 4  # at most 2^EXPAND-long steps of the expanding line search
+GN_ROUTE = "auto"  # condensing of the Gauss-Newton term: "rows", "hessian" or "auto" (cheaper)
 CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a QP)
 #: Multi-start (newton, no user guess): successive halving over the candidate guesses, as
 #: ``(iterations, survivors)`` rounds; the survivor of the last round runs to convergence.
@@ -171,7 +172,7 @@ def newton_system(
         # Only the first 2i columns of S[i] are non-zero (causality).
         S[i + 1, :, : 2 * i] = Acl[i] @ S[i, :, : 2 * i]
         S[i + 1, :, 2 * i : 2 * i + 2] = B[i]
-    T = -np.einsum("ijk,ikm->ijm", K, S[:-1])
+    T = -(K @ S[:-1])
     T[np.arange(n), 0, 2 * np.arange(n)] += 1.0
     T[np.arange(n), 1, 2 * np.arange(n) + 1] += 1.0
     Sb = S[:, 3:5, :]  # (N+1, 2, m)
@@ -191,9 +192,6 @@ def newton_system(
     if CLIP_BLOCKS:
         Q[:, [ix, ix, iy, iy], [ix, iy, ix, iy]] = d.hess_blocks.reshape(n + 1, 4)
     Q[:, np.arange(k), np.arange(k)] += hz[:, cols]
-    lam, V = np.linalg.eigh(Q)
-    Fq = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # Q = Fq Fq^T (blocks PSD-clipped)
-    FS = np.einsum("iba,ibm->iam", Fq, S[:, cols, :]).reshape(k * (n + 1), m)
     Hw = np.zeros((n, 2, 2))
     Hw[:] = Rd
     Hw[:, 0, 0] += d.hw_diag[:, 0]
@@ -202,9 +200,36 @@ def newton_system(
         Hw[:, 0, 0] += lm_w[0]
         Hw[:, 1, 1] += lm_w[1]
     Cw = np.linalg.cholesky(0.5 * (Hw + np.swapaxes(Hw, 1, 2)))
-    CT = np.einsum("iba,ibm->iam", Cw, T).reshape(m, m)
-    X = np.concatenate([d.hess_gn @ Sxy, FS, CT], axis=0)
-    M = X.T @ X
+    CT = (np.swapaxes(Cw, 1, 2) @ T).reshape(m, m)
+    r, np1 = d.hess_gn.shape[0], 2 * (n + 1)
+    # Two exact ways to the same M, by flop count: Gauss-Newton rows gn S in the tall factor
+    # (cheap while 2N >> (K+1)^2 fails), or the position Hessian gn^T gn + the clipped 2x2
+    # blocks formed first and condensed as Sxy^T H Sxy (cheaper for short horizons).
+    rows_cost = r * np1 * m + (r + k * (n + 1) + m) * m * m / 2
+    hess_cost = r * np1 * np1 / 2 + 2 * np1 * np1 * m + ((k - 2) * (n + 1) + m) * m * m / 2
+    if GN_ROUTE == "hessian" or (GN_ROUTE == "auto" and hess_cost < rows_cost):
+        H = d.hess_gn.T @ d.hess_gn
+        # Q is block diagonal: the (X, Y) block, then decoupled non-negative diagonal entries;
+        # clipping it is clipping the (X, Y) block.
+        sel = [ix, iy]
+        lxy, Vxy = np.linalg.eigh(Q[:, sel, :][:, :, sel])
+        Qxy = np.einsum("iak,ik,ibk->iab", Vxy, np.maximum(lxy, 0.0), Vxy)
+        idx = np.arange(n + 1)
+        H.reshape(n + 1, 2, n + 1, 2)[idx, :, idx, :] += Qxy
+        M = Sxy.T @ (H @ Sxy)
+        other = [c for c in cols if c not in (3, 4)]
+        if other:
+            FSo = np.sqrt(np.maximum(hz[:, other], 0.0))[:, :, None] * S[:, other, :]
+            X = np.concatenate([FSo.reshape(-1, m), CT], axis=0)
+        else:
+            X = CT
+        M += X.T @ X
+    else:
+        lam, V = np.linalg.eigh(Q)
+        Fq = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # Q = Fq Fq^T (blocks PSD-clipped)
+        FS = (np.swapaxes(Fq, 1, 2) @ S[:, cols, :]).reshape(k * (n + 1), m)
+        X = np.concatenate([d.hess_gn @ Sxy, FS, CT], axis=0)
+        M = X.T @ X
     if not CLIP_BLOCKS:  # the exact (indefinite) blocks
         Lp, Ln = _split_factor(d.hess_blocks)
         LS = np.einsum("iba,ibm->iam", Lp, Sb).reshape(2 * (n + 1), m)
