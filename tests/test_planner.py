@@ -198,3 +198,53 @@ def test_lqr_gains_match_the_numpy_recursion() -> None:
     Q, R = np.diag(rng.random(8)), np.diag(rng.random(2) + 0.1)
     np.testing.assert_allclose(lqr_gains(A, B, Q, R), lqr_gains_numpy(A, B, Q, R),
                                rtol=1e-10, atol=1e-12)
+
+
+def test_newton_system_routes_agree() -> None:
+    """Both condensings of the Gauss-Newton term (tall factor / position Hessian) give the same
+    Newton matrix, with a barrier column active."""
+    from fishexp.planner import pto
+    from fishexp.planner.dynamics import lqr_gains
+    from fishexp.planner.problem import derivatives
+
+    p = paper_like()
+    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
+    w = np.full((p.n_intervals, 2), 0.01)
+    z = hz.rollout(p.z0, w)
+    A, B = hz.linearize(z, w)
+    q, rr = pto.projection_weights(p)
+    K = lqr_gains(A, B, p.dt * np.diag(q), p.dt * np.diag(rr))
+    d = derivatives(p, z, w, hessian=True)
+    d.hz_diag[:, 3] += 5.0
+    lm_z = np.zeros(8)
+    lm_z[6:8] = 1e-3
+    out = {}
+    old = pto.GN_ROUTE
+    try:
+        for route in ("rows", "hessian"):
+            pto.GN_ROUTE = route
+            out[route] = pto.newton_system(A, B, K, d, p.dt * p.control_weight, lm_z,
+                                           np.full(2, 1e-3))
+    finally:
+        pto.GN_ROUTE = old
+    for a, b in zip(out["rows"], out["hessian"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.max(np.abs(a)))
+
+
+def test_buffered_call_matches_casadi() -> None:
+    """The FunctionBuffer wrapper returns what a plain CasADi call returns (sparse outputs
+    filled in, a one-step argument repeated over the map)."""
+    import casadi as ca
+
+    from fishexp.planner.dynamics import _Buffered
+
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2, 2)
+    f = ca.Function("f", [x, y], [ca.jacobian(ca.vertcat(x[0] * y[0, 1], ca.sin(x[2])), x),
+                                  y @ x[:2]])
+    fm = f.map(4)
+    rng = np.random.default_rng(1)
+    X, Y = rng.standard_normal((3, 4)), rng.standard_normal((2, 2))
+    ref = [np.asarray(r) for r in fm(X, Y)]
+    got = _Buffered(fm)(X, Y)
+    for a, b in zip(ref, got, strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-14)

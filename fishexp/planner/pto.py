@@ -12,7 +12,8 @@ Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. O
    (the exact ergodic Gauss-Newton Hessian, PSD-clipped per-sample blocks and barrier
    Hessians, condensed over the horizon, plus an adaptive Levenberg-Marquardt term). For
    ``newton`` the inputs' and rates' boxes and the (linearised) domain are hard constraints of
-   the direction — a small dense QP (CasADi ``conic``, daqp) — because the inputs are
+   the direction — a small dense QP (CasADi ``conic``, daqp, posed in Cholesky coordinates
+   and called through a ``FunctionBuffer``: no numpy-to-``DM`` copies) — because the inputs are
    integrators, so their box holds along the whole trial segment; above
    :data:`QP_MAX_VARIABLES` the barrier alone keeps the bounds;
 4. Armijo backtracking on ``gamma`` (expanding past 1 while ``J`` keeps decreasing), each
