@@ -248,3 +248,15 @@ def test_buffered_call_matches_casadi() -> None:
     got = _Buffered(fm)(X, Y)
     for a, b in zip(ref, got, strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-14)
+
+
+def test_lower_inverse() -> None:
+    from fishexp.planner.pto import _lower_inverse
+
+    rng = np.random.default_rng(2)
+    for n in (5, 130, 257):
+        A = rng.standard_normal((n, n))
+        L = np.linalg.cholesky(A @ A.T + n * np.eye(n))
+        Li = _lower_inverse(L)
+        np.testing.assert_allclose(Li @ L, np.eye(n), atol=1e-12)
+        assert np.all(np.triu(Li, 1) == 0.0)

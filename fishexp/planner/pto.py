@@ -388,7 +388,7 @@ def constrained_direction(
     Linv = None
     try:
         if QP_IDENTITY:
-            Linv = np.linalg.inv(np.linalg.cholesky(Ms))
+            Linv = _lower_inverse(np.linalg.cholesky(Ms))
             c = Linv @ gs
             x = -(Linv.T @ c)
         else:
@@ -435,6 +435,21 @@ QP_NEAR = 0.2  # rows whose slack is below this fraction of their range join the
 QP_ROUNDS = 6
 QP_IDENTITY = True  # solve the QP in Cholesky coordinates (identity Hessian)
 QP_HINT = False  # start the working set with the rows active at the previous direction
+
+
+def _lower_inverse(L: np.ndarray) -> np.ndarray:
+    """Inverse of a lower-triangular matrix by 2x2 block recursion,
+    ``[[A, 0], [C, D]]^-1 = [[A^-1, 0], [-D^-1 C A^-1, D^-1]]``: matrix products only (~n^3/3
+    flops, ~8x fewer than a general ``inv``; numpy has no triangular inverse)."""
+    n = L.shape[0]
+    if n <= 64:
+        return np.linalg.inv(L)
+    h = n // 2
+    Ai, Di = _lower_inverse(L[:h, :h]), _lower_inverse(L[h:, h:])
+    out = np.zeros_like(L)
+    out[:h, :h], out[h:, h:] = Ai, Di
+    out[h:, :h] = -Di @ (L[h:, :h] @ Ai)
+    return out
 
 
 def _pd_solve(M: np.ndarray, rhs: np.ndarray, assume_pd: bool = False) -> np.ndarray:
