@@ -460,6 +460,11 @@ IPOPT_WARM_OPTIONS: dict[str, Any] = {
     "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9,
 }
 
+#: fatrop starts from the shifted previous solution (it ignores multipliers): a smaller initial
+#: barrier parameter (mu_init 1e-2) than its default saves ~15-30% of the iterations on the benchmark's
+#: figure-eight (median 18.5 vs 22 per step; 1e-3 and 3e-2 need more, 30 and 26).
+FATROP_OPTIONS: dict[str, Any] = {"mu_init": 1e-2}
+
 _SOLVER_CACHE: dict[tuple[Any, ...], Any] = {}
 
 
@@ -505,7 +510,8 @@ class _NlpBackend(_Backend):
                 **common,
                 "structure_detection": "auto",
                 "equality": tr.equality,
-                "fatrop": {"tol": problem.tol, "print_level": 0, "max_iter": problem.max_iterations},
+                "fatrop": {"tol": problem.tol, "print_level": 0, "max_iter": problem.max_iterations,
+                           **FATROP_OPTIONS},
             }
         # ipopt also gets a primal-dual warm-started twin: with the shifted multipliers and a
         # small initial barrier parameter it needs ~40% fewer iterations (9 vs 15 per step
