@@ -56,7 +56,10 @@ SATURATE = True  # saturate rates in the projection (inputs and rates stay in th
 CLIP_BLOCKS = True  # clip the ergodic 2x2 blocks PSD (else: shift M to PD)
 EXACT_HESSIAN = False  # add the dynamics' second-order term (Lagrangian Hessian)
 EXPAND = 4  # at most 2^EXPAND-long steps of the expanding line search
-GN_ROUTE = "auto"  # condensing of the Gauss-Newton term: "rows", "hessian" or "auto" (cheaper)
+#: From this horizon on, GN_ROUTE "auto" condenses by adjoint sweeps (2.3x faster at N = 600,
+#: slower below ~200: numpy's small batched products).
+SWEEP_MIN_N = 300
+GN_ROUTE = "auto"  # condensing of the Gauss-Newton term: "rows", "hessian", "sweep" or "auto"
 CONSTRAINED = True  # hard input/rate/domain bounds in the Newton direction (a QP)
 #: Multi-start (newton, no user guess): successive halving over the candidate guesses, as
 #: ``(iterations, survivors)`` rounds; the survivor of the last round runs to convergence.
@@ -208,7 +211,14 @@ def newton_system(
     # blocks formed first and condensed as Sxy^T H Sxy (cheaper for short horizons).
     rows_cost = r * np1 * m + (r + k * (n + 1) + m) * m * m / 2
     hess_cost = r * np1 * np1 / 2 + 2 * np1 * np1 * m + ((k - 2) * (n + 1) + m) * m * m / 2
-    if GN_ROUTE == "hessian" or (GN_ROUTE == "auto" and hess_cost < rows_cost):
+    if GN_ROUTE == "sweep" or (GN_ROUTE == "auto" and n >= SWEEP_MIN_N):
+        lam, V = np.linalg.eigh(Q)
+        Qc = np.einsum("iak,ik,ibk->iab", V, np.maximum(lam, 0.0), V)  # blocks PSD-clipped
+        Q8 = np.zeros((n + 1, 8, 8))
+        Q8[:, np.array(cols)[:, None], np.array(cols)[None, :]] = Qc
+        Hws = 0.5 * (Hw + np.swapaxes(Hw, 1, 2))
+        M = _condense_sweep(Acl, B, K, S, Q8, Hws, d.hess_gn)
+    elif GN_ROUTE == "hessian" or (GN_ROUTE == "auto" and hess_cost < rows_cost):
         H = d.hess_gn.T @ d.hess_gn
         # Q is block diagonal: the (X, Y) block, then decoupled non-negative diagonal entries;
         # clipping it is clipping the (X, Y) block.
@@ -245,6 +255,47 @@ def newton_system(
     g = Sm.T @ d.gz.reshape(-1) + Tm.T @ d.gw.reshape(-1)
     M = 0.5 * (M + M.T)
     return M, g, Sm, Tm
+
+
+def _condense_sweep(
+    Acl: np.ndarray, B: np.ndarray, K: np.ndarray, S: np.ndarray, Q8: np.ndarray,
+    Hw: np.ndarray, gn: np.ndarray,
+) -> np.ndarray:
+    """``M = S^T Q S + T^T Hw T + (gn Sxy)^T (gn Sxy)`` by backward (adjoint) sweeps, without the
+    tall products: ``O(N^2)`` work for the per-sample blocks instead of ``O(N^3)``.
+
+    With ``dz_i = sum_{j<i} Phi(i, j+1) B_j dv_j`` (``Phi`` = products of ``Acl``):
+    ``V_k = Q'_k S_k + Acl_k^T V_{k+1}`` (``Q'_k = Q_k + K_k^T Hw_k K_k``) gives the row block
+    ``j`` of ``S^T Q' S`` as ``B_j^T V_{j+1}``; ``T = E - K S`` adds ``blockdiag(Hw)`` and the
+    cross terms ``-Hw_i K_i S_i`` (and transposes); ``Lambda_k = gn_k E_xy + Lambda_{k+1} Acl_k``
+    gives the Gauss-Newton rows ``gn Sxy`` block ``j`` as ``Lambda_{j+1} B_j`` (``O(N K^2)``),
+    so only ``(gn S)^T (gn S)`` remains quadratic in ``N``."""
+    n = B.shape[0]
+    m = 2 * n
+    r = gn.shape[0]
+    KS = K @ S[:-1]  # (N, 2, m)
+    Kt = np.swapaxes(K, 1, 2)
+    Qp = Q8.copy()
+    Qp[:n] += Kt @ Hw @ K
+    # V_k and Lambda_k^T obey the same recursion x_k = f_k + Acl_k^T x_{k+1}: one sweep over
+    # the stacked columns [V_k | Lambda_k^T] (8 x (2N + (K+1)^2)).
+    F = np.zeros((n + 1, 8, m + r))
+    F[:, :, :m] = Qp @ S
+    F[:, 3:5, m:] = gn.T.reshape(n + 1, 2, r)
+    Acl_t = np.ascontiguousarray(np.swapaxes(Acl, 1, 2))
+    W = np.empty((n, 8, m + r))  # W[j] = x_{j+1}
+    x = W[n - 1] = F[n]
+    for k in range(n - 1, 0, -1):
+        x = W[k - 1] = F[k] + Acl_t[k] @ x
+    out = np.ascontiguousarray(np.swapaxes(B, 1, 2)) @ W  # (N, 2, m + r)
+    M = out[:, :, :m].reshape(m, m)
+    GT = out[:, :, m:].reshape(m, r)  # (gn Sxy)^T
+    R = (Hw @ KS).reshape(m, m)
+    M -= R + R.T
+    idx = np.arange(n)
+    M.reshape(n, 2, n, 2)[idx, :, idx, :] += Hw
+    M += GT @ GT.T
+    return M
 
 
 def _split_factor(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
