@@ -21,7 +21,10 @@ Transcription (the same for the three solvers, so they solve the same problem):
   ``||r(w)||^2``, which gives RTI its Gauss-Newton Hessian for free.
 
 Solvers: ``ipopt`` (converged interior point, MUMPS), ``fatrop`` (structure-exploiting interior
-point) and ``rti`` (one Gauss-Newton QP per control step, solved by hpipm). With ``jit=True`` the
+point) and ``rti`` (one Gauss-Newton QP per control step, solved by hpipm; optionally
+``rti_iterations`` QPs per step, i.e. Gauss-Newton SQP, and a Levenberg-Marquardt damping
+``rti_regularization * I`` of the Gauss-Newton Hessian, which changes the step but not the fixed
+point: at convergence all three solve the same NLP). With ``jit=True`` the
 NLP (or QP-data) functions are generated as C, compiled once into ``cache_dir`` and loaded from
 the shared library afterwards (see :mod:`fishexp.jitcache`).
 """
