@@ -139,6 +139,9 @@ def track_problem(spec: ExperimentSpec, cache_dir: Path | None = None) -> TrackP
         current=tuple(t.current),
         noise_std=t.noise.std,
         max_consecutive_failures=t.max_consecutive_failures,
+        tol=t.tol,
+        rti_iterations=t.rti_iterations,
+        rti_regularization=t.rti_regularization,
     )
 
 

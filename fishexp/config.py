@@ -371,6 +371,11 @@ class TrackSpec(_Spec):
     current: Pair = Field((0.0, 0.0), description="uniform water current (cx, cy) [m/s]")
     noise: NoiseSpec = Field(default_factory=NoiseSpec)
     max_consecutive_failures: int = Field(5, ge=1, description="fail the run after this many in a row")
+    tol: float = Field(1e-6, gt=0, description="convergence tolerance of ipopt and fatrop")
+    rti_iterations: int = Field(1, ge=1, description="rti: Gauss-Newton QPs per control step (1 = pure RTI)")
+    rti_regularization: float = Field(
+        0.0, ge=0, description="rti: Levenberg-Marquardt damping rho I added to the Gauss-Newton Hessian "
+        "(0 = plain RTI; 0.2 tracked best on the physical preset, see benchmarks/README.md)")
 
     _q = field_validator("Q", "R")(classmethod(lambda cls, v: _positive_weights(v)))
 
