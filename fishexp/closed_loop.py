@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.model import alpha_to_u, u_to_alpha
+from fishexp.model import both_parametrisations, u_to_alpha
 from fishexp.nmpc import NMPC, Reference, TrackProblem
 
 
@@ -76,17 +76,6 @@ class TrackResult:
     @property
     def n_failures(self) -> int:
         return sum(1 for row in self.solver_log if not row["success"])
-
-
-def _both_parametrisations(p: np.ndarray, inputs: str) -> tuple[np.ndarray, ...]:
-    """``alpha0, alpha_a, u1, u2`` of inputs ``p`` (rows) in parametrisation ``inputs``."""
-    if inputs == "alpha":
-        a0, aa = p[:, 0], p[:, 1]
-        u1, u2 = alpha_to_u(a0, aa)
-    else:
-        u1, u2 = p[:, 0], p[:, 1]
-        a0, aa = u_to_alpha(u1, u2)
-    return np.asarray(a0), np.asarray(aa), np.asarray(u1), np.asarray(u2)
 
 
 def plant_rhs(problem: TrackProblem) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -205,7 +194,8 @@ def simulate_closed_loop(
     t = h * np.arange(m + 1)
     ref = reference.pose(t)
     err = xs[:, 3:6] - ref
-    a0, aa, u1, u2 = _both_parametrisations(ps, problem.inputs)
+    cols = both_parametrisations(ps, problem.inputs)
+    a0, aa, u1, u2 = (cols[k] for k in ("alpha0", "alpha_a", "u1", "u2"))
     return TrackResult(
         t=t, x=xs, p=ps, alpha0=a0, alpha_a=aa, u1=u1, u2=u2, ref=ref, err=err,
         solver_log=log, inputs=problem.inputs, sample_time=delta,
