@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fishexp.config import ExperimentSpec, GridSpec
+from fishexp.constraints import InputBox
 from fishexp.model import FishModel, TableI, alpha_to_u, both_parametrisations
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
@@ -87,6 +88,15 @@ def ergodic_target(spec: ExperimentSpec) -> tuple[ErgodicBasis, np.ndarray]:
     return basis, pdf(spec).coefficients(basis)
 
 
+def _shrunk(box: InputBox, margin: float) -> InputBox:
+    """The box with ``margin`` of its width removed on each side (rates unchanged)."""
+    if margin == 0:
+        return box
+    lo, hi = box.lo, box.hi
+    pad = margin * (hi - lo)
+    return replace(box, lower=tuple(lo + pad), upper=tuple(hi - pad))
+
+
 def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     """The planner's problem (SPEC §4) for the spec."""
     from fishexp.planner import PlanProblem
@@ -96,7 +106,7 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     return PlanProblem(
         model=fish_model(spec),
         inputs=p.inputs,
-        box=spec.constraints.box(p.inputs),
+        box=_shrunk(spec.constraints.box(p.inputs), p.input_margin),
         basis=basis,
         phi=phi,
         z0=initial_augmented_state(spec),

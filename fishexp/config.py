@@ -283,6 +283,9 @@ class PlanSpec(_Spec):
     initial_state: InitialStateSpec = Field(default_factory=InitialStateSpec)
     max_iterations: int = Field(100, ge=1, description="iteration limit")
     tolerance: float = Field(1e-6, gt=0, description="stop when |directional derivative| falls below")
+    input_margin: float = Field(
+        0.0, ge=0, lt=0.5, description="fraction of each input box width the plan leaves free on both sides "
+        "(authority the tracker keeps to catch up and to absorb model mismatch)")
     starts: int | None = Field(
         None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
     )

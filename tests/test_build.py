@@ -1,0 +1,42 @@
+"""From specs to problems: the builders pass every setting through."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fishexp import build
+from fishexp.config import validate_data
+
+
+def test_plan_problem_takes_the_spec_settings() -> None:
+    spec = validate_data({"plan": {"harmonics": 6, "horizon": 2.0, "dt": 0.5, "ergodic_weight": 3.0,
+                                   "control_weight": [0.1, 0.2], "starts": 2}})
+    p = build.plan_problem(spec)
+    assert p.basis.K == 6 and p.n_intervals == 4 and p.ergodic_weight == 3.0 and p.starts == 2
+    np.testing.assert_allclose(p.control_weight, np.diag([0.1, 0.2]))
+    assert p.z0[3:6] == pytest.approx([1.5, 0.5, 0.0])
+    assert p.z0[7] == pytest.approx(math.radians(15.0))
+
+
+def test_input_margin_shrinks_the_planner_box_only() -> None:
+    spec = validate_data({"plan": {"input_margin": 0.1}})
+    box = build.plan_problem(spec).box
+    full = spec.constraints.box("alpha")
+    width = full.hi - full.lo
+    np.testing.assert_allclose(box.lo, full.lo + 0.1 * width)
+    np.testing.assert_allclose(box.hi, full.hi - 0.1 * width)
+    assert box.rate_upper == full.rate_upper
+    assert build.track_problem(spec).box == full
+
+
+def test_track_problem_applies_mismatch_to_the_plant_only() -> None:
+    spec = validate_data({"track": {"mismatch": {"k_force": 0.8, "k_moment": 1.2, "params": {"C_D": 1.1}}}})
+    t = build.track_problem(spec)
+    assert t.controller.simplified and not t.plant.simplified
+    assert t.plant.k_force == pytest.approx(0.8) and t.controller.k_force == 1.0
+    assert t.plant.k_moment_slope_per_deg == pytest.approx(0.008432 * 1.2)
+    assert t.plant.params.C_D == pytest.approx(0.386 * 1.1) and t.controller.params.C_D == 0.386
+    assert t.horizon_steps == 15 and t.control_horizon_steps == 15
