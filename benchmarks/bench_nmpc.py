@@ -78,7 +78,9 @@ def base_problem(duration: float, cache_dir: Path) -> Any:
     from fishexp.build import track_problem
     from fishexp.config import load_spec
 
-    spec = load_spec(EXPERIMENTS / "physical.yaml", [f"track.duration={duration!r}"])
+    # The paper's weights, pinned: physical.yaml itself weights heading a tenth of position.
+    spec = load_spec(EXPERIMENTS / "physical.yaml",
+                     [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001"])
     return track_problem(spec, cache_dir=cache_dir)
 
 
