@@ -78,9 +78,10 @@ def base_problem(duration: float, cache_dir: Path) -> Any:
     from fishexp.build import track_problem
     from fishexp.config import load_spec
 
-    # The paper's weights, pinned: physical.yaml itself weights heading a tenth of position.
+    # The paper's weights, pinned (physical.yaml itself weights heading a tenth of position), and
+    # 2 RK4 sub-steps per delta, as accurate as physical.yaml's 4 on this reference at half the cost.
     spec = load_spec(EXPERIMENTS / "physical.yaml",
-                     [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001"])
+                     [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001", "track.substeps=2"])
     return track_problem(spec, cache_dir=cache_dir)
 
 

@@ -47,7 +47,8 @@ track:
   horizon: 15.0                       # Tp = 15 s (paper's 15, read in seconds)
   control_horizon: 15.0               # Tc = Tp
   sample_time: 1.0                    # delta = 1 s
-  substeps: 2                         # RK4 sub-steps per delta: as accurate as 4 here (measured), half the cost
+  substeps: 4                         # RK4 sub-steps per delta (2 is as accurate and half the cost, but
+                                      # ipopt hit its iteration limit once in the start-up transient)
   # Q on [e_X, e_Y, e_psi]: the paper's 0.9 on position, a tenth of it on heading. With equal
   # weights a 0.1 rad heading error costs as much as a 10 cm position error, and under the plant's
   # K_moment mismatch the controller then settles for 5-10 cm offsets (measured rmse_position_late
