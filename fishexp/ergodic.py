@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -186,6 +186,11 @@ class ErgodicBasis:
         grad : numpy.ndarray
             Shape ``(N+1, 2)``: ``[dE/dX_i, dE/dY_i]``.
         """
+        E, grad, *_ = self._first_order(X, Y, phi, dt)
+        return E, grad
+
+    def _first_order(self, X: np.ndarray, Y: np.ndarray, phi: np.ndarray, dt: float) -> tuple[Any, ...]:
+        """E, its gradient, and the pieces the second derivatives reuse."""
         X, Y, w = self._samples(X, Y, dt)
         phi = self._check_phi(phi)
         cx, sx, cy, sy = self._trig(X, Y)
@@ -195,10 +200,12 @@ class ErgodicBasis:
         G = 2.0 * self.lam * d / self.h
         dcx = -sx * self._omega_x  # d cos(w x)/dx
         dcy = -sy * self._omega_y
+        dcxG = dcx @ G
+        cxG = cx @ G
         grad = np.empty((X.shape[0], 2))
-        grad[:, 0] = w * np.einsum("ij,ij->i", dcx @ G, cy)
-        grad[:, 1] = w * np.einsum("ij,ij->i", cx @ G, dcy)
-        return E, grad
+        grad[:, 0] = w * np.einsum("ij,ij->i", dcxG, cy)
+        grad[:, 1] = w * np.einsum("ij,ij->i", cxG, dcy)
+        return E, grad, w, cx, cy, dcx, dcy, dcxG, cxG, G
 
     def hessian_factors(
         self, X: np.ndarray, Y: np.ndarray, phi: np.ndarray, dt: float
@@ -221,22 +228,10 @@ class ErgodicBasis:
         blocks : numpy.ndarray
             ``(N+1, 2, 2)``.
         """
-        X, Y, w = self._samples(X, Y, dt)
-        phi = self._check_phi(phi)
-        cx, sx, cy, sy = self._trig(X, Y)
-        d = (cx.T * w) @ cy / self.h - phi
-        E = float(np.sum(self.lam * d * d))
-        G = 2.0 * self.lam * d / self.h
-        dcx = -sx * self._omega_x
-        dcy = -sy * self._omega_y
+        E, grad, w, cx, cy, dcx, dcy, dcxG, cxG, G = self._first_order(X, Y, phi, dt)
         ddcx = -cx * self._omega_x**2
         ddcy = -cy * self._omega_y**2
-        dcxG = dcx @ G
-        cxG = cx @ G
-        n = X.shape[0]
-        grad = np.empty((n, 2))
-        grad[:, 0] = w * np.einsum("ij,ij->i", dcxG, cy)
-        grad[:, 1] = w * np.einsum("ij,ij->i", cxG, dcy)
+        n = grad.shape[0]
         blocks = np.empty((n, 2, 2))
         blocks[:, 0, 0] = w * np.einsum("ij,ij->i", ddcx @ G, cy)
         blocks[:, 0, 1] = blocks[:, 1, 0] = w * np.einsum("ij,ij->i", dcxG, dcy)
