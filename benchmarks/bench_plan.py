@@ -1,8 +1,9 @@
 """Planner benchmarks (issue goal 2): methods side by side, and cost growth in K and N.
 
 Every solve goes through the public API: ``fishexp.config.load_spec`` ->
-``fishexp.build.plan_problem`` -> ``dataclasses.replace(problem, descent=..., max_iterations=...)``
--> ``fishexp.planner.solve(problem, method, callback)``.
+``fishexp.build.plan_problem`` and the method's options (``PtoOptions`` / ``DirectOptions`` with
+the spec's settings, ``descent`` and ``max_iterations`` as benchmarked) ->
+``fishexp.planning.solve(problem, options, callback)``.
 
 Timing of iterations: the callback stamps ``time.perf_counter()`` on every record. PTO calls it
 live, once per iteration, so the stamps are real. ``direct`` (IPOPT) hands its records over only
@@ -13,7 +14,6 @@ time (IPOPT iterations of one problem cost about the same); such figures are fla
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 import time
@@ -36,15 +36,27 @@ METHODS: dict[str, tuple[str, str]] = {
 BURST_S = 5e-5
 
 
-def single_start(problem: Any) -> Any:
-    """pto/newton without multi-start: the best initial guess passed as ``initial_rates``."""
-    from fishexp.planner.dynamics import horizon
-    from fishexp.planner.pto import initial_guess
+def options_for(problem: Any, method: str, descent: str, max_iterations: int | None) -> Any:
+    """The options of one benchmarked method (``descent="newton1"``: pto/newton without
+    multi-start, the best initial guess passed as ``initial_rates``)."""
+    from fishexp.config import PlanSpec
+    from fishexp.planning import DirectOptions, PtoOptions
+    from fishexp.planning.dynamics import horizon
+    from fishexp.planning.guesses import initial_guess
 
-    p = dataclasses.replace(problem, descent="newton", initial_rates=None)
-    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
-    _, w = initial_guess(p, hz)
-    return dataclasses.replace(p, initial_rates=w)
+    defaults = PlanSpec()  # the shipped specs keep the default budget and tolerance
+    its = defaults.max_iterations if max_iterations is None else int(max_iterations)
+    tol = defaults.tolerance
+    if method == "direct":
+        return DirectOptions(max_iterations=its, tolerance=tol, jit=True)
+    rates = None
+    if descent == "newton1":
+        hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps,
+                        problem.n_intervals, True)
+        _, rates = initial_guess(problem, None, hz)
+    return PtoOptions(descent="newton" if descent == "newton1" else descent,  # type: ignore[arg-type]
+                      max_iterations=its, tolerance=tol, starts=None, jit=True,
+                      initial_rates=rates)
 
 
 def problem_for(spec_path: Path, overrides: list[str] | None = None) -> Any:
@@ -55,20 +67,16 @@ def problem_for(spec_path: Path, overrides: list[str] | None = None) -> Any:
 
 
 def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | None = None) -> dict[str, Any]:
-    """One solve with a timestamp per callback record."""
-    from fishexp.planner import PlanningError, solve
+    """One solve with a timestamp per callback record (``max_iterations`` None: the spec's
+    default budget)."""
+    from fishexp.planning import PlanningError, solve
 
-    if descent == "newton1":
-        p = single_start(problem)
-    else:
-        p = dataclasses.replace(problem, descent=descent)
-    if max_iterations is not None:
-        p = dataclasses.replace(p, max_iterations=int(max_iterations))
+    opts = options_for(problem, method, descent, max_iterations)
     stamps: list[float] = []
     t_call = time.perf_counter()
     error = None
     try:
-        r = solve(p, method, lambda rec: stamps.append(time.perf_counter()))
+        r = solve(problem, opts, lambda rec: stamps.append(time.perf_counter()))
     except PlanningError as exc:  # record the failure, keep benchmarking
         r, error = exc.result, str(exc)
     wall = time.perf_counter() - t_call
@@ -90,7 +98,7 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
         "wall_s": wall, "solve_s": r.solve_time_s, "build_s": r.build_time_s,
         "iterations": r.iterations, "objective": r.objective, "E": r.ergodic_metric,
         "control_effort": r.control_effort, "barrier": r.barrier, "converged": r.converged,
-        "message": r.message, "error": error, "max_iterations": p.max_iterations,
+        "message": r.message, "error": error, "max_iterations": opts.max_iterations,
         "history_objective": objs, "history_t_s": t_hist, "interpolated": interpolated,
         "live_iterations": len(iter_times),
         "iteration_time_median_s": median(iter_times) if not interpolated else (
@@ -180,11 +188,10 @@ def bench_methods(
 
 
 def _direct_build_only(problem: Any, cap: int | None) -> dict[str, Any]:
-    from fishexp.planner import direct
+    from fishexp.planning import direct
 
-    p = problem if cap is None else dataclasses.replace(problem, max_iterations=int(cap))
     t0 = time.perf_counter()
-    direct._solver(p)  # private: builds (and caches) the NLP of this shape
+    direct._solver(problem, options_for(problem, "direct", "", cap))  # private: builds the NLP
     return {"build_s": time.perf_counter() - t0, "build_only": True}
 
 

@@ -81,20 +81,17 @@ def run_plan(prof: dict[str, Any]) -> dict[str, Any]:
 
 def direct_build_scaling(samples: list[int]) -> dict[str, Any]:
     """Build time of the direct NLP on the physical problem for shorter horizons (dt fixed)."""
-    import dataclasses
-
     import bench_plan
     from common import loglog_slope
 
-    from fishexp.planner import direct
+    from fishexp.planning import direct
 
     rows = []
     for n in samples:
         pr = bench_plan.problem_for(EXPERIMENTS / "physical.yaml", [f"plan.horizon={n * 0.5!r}"])
-        pr = dataclasses.replace(pr, max_iterations=3)
         direct._NLP_CACHE.clear()  # private: force the build
         t0 = time.perf_counter()
-        direct._solver(pr)
+        direct._solver(pr, bench_plan.options_for(pr, "direct", "", 3))
         rows.append({"N": n, "build_s": time.perf_counter() - t0})
         log(f"  direct NLP build, physical N={n}: {rows[-1]['build_s']:.2f} s")
     slope = loglog_slope([r["N"] for r in rows], [r["build_s"] for r in rows])

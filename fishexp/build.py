@@ -16,7 +16,7 @@ from fishexp.model import FishModel, TableI, alpha_to_u, both_parametrisations
 if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.ergodic import ErgodicBasis, TargetPDF
     from fishexp.nmpc import Reference, TrackProblem
-    from fishexp.planner import PlanProblem
+    from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -99,7 +99,7 @@ def _shrunk(box: InputBox, margin: float) -> InputBox:
 
 def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     """The planner's problem (SPEC §4) for the spec."""
-    from fishexp.planner import PlanProblem
+    from fishexp.planning import PlanProblem
 
     basis, phi = ergodic_target(spec)
     p = spec.plan
@@ -117,11 +117,18 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
         control_weight=p.R,
         barrier_weight=p.barrier_weight,
         domain_barrier=p.domain_barrier,
-        max_iterations=p.max_iterations,
-        tolerance=p.tolerance,
-        descent=p.descent,
-        starts=p.starts,
     )
+
+
+def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
+    """The options of the spec's planning method."""
+    from fishexp.planning import DirectOptions, PtoOptions
+
+    p = spec.plan
+    if p.method == "direct":
+        return DirectOptions(max_iterations=p.max_iterations, tolerance=p.tolerance, jit=p.jit)
+    return PtoOptions(descent=p.descent, max_iterations=p.max_iterations, tolerance=p.tolerance,
+                      starts=p.starts, jit=p.jit)
 
 
 def track_problem(spec: ExperimentSpec, cache_dir: Path | None = None) -> TrackProblem:

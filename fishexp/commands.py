@@ -112,14 +112,14 @@ def _progress_bar(quiet: bool, label: str) -> Any:
 
 def run_plan(spec: ExperimentSpec, problem: Any, run: RunDirectory, echo: Echo) -> dict[str, Any]:
     """Plan, write ``plan.csv``, ``plan_iterations.csv`` and the ``plan`` metrics."""
-    from fishexp.planner import PlanningError, plan_metrics, solve
+    from fishexp.planning import PlanningError, plan_metrics, solve
 
     def callback(rec: dict[str, float]) -> None:
         echo(f"  plan iter {int(rec['iteration']):3d}  J {rec['objective']:.6g}"
              f"  E {rec['ergodic_metric']:.6g}  step {rec['step']:.3g}  dJ {rec['dir_derivative']:.3g}")
 
     try:
-        result = solve(problem, spec.plan.method, callback)
+        result = solve(problem, build.plan_options(spec), callback)
     except PlanningError as exc:
         if exc.result is not None:  # keep the last good iterate for diagnosis; run.json says failed
             _write_plan(run, problem, exc.result)

@@ -289,6 +289,8 @@ class PlanSpec(_Spec):
     starts: int | None = Field(
         None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
     )
+    jit: bool = Field(True, description="compile the planner's step functions with gcc (cached on disk; "
+                      "falls back to CasADi's VM when no compiler works)")
 
     _w = field_validator("control_weight")(classmethod(lambda cls, v: _positive_weights(v)))
 

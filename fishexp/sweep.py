@@ -227,7 +227,7 @@ def warm_worker() -> None:
 
     import fishexp.closed_loop
     import fishexp.commands
-    import fishexp.planner.pto
+    import fishexp.planning.pto
     import fishexp.report  # noqa: F401
 
 

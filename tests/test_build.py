@@ -15,7 +15,12 @@ def test_plan_problem_takes_the_spec_settings() -> None:
     spec = validate_data({"plan": {"harmonics": 6, "horizon": 2.0, "dt": 0.5, "ergodic_weight": 3.0,
                                    "control_weight": [0.1, 0.2], "starts": 2}})
     p = build.plan_problem(spec)
-    assert p.basis.K == 6 and p.n_intervals == 4 and p.ergodic_weight == 3.0 and p.starts == 2
+    assert p.basis.K == 6 and p.n_intervals == 4 and p.ergodic_weight == 3.0
+    opts = build.plan_options(spec)
+    assert opts.starts == 2 and opts.descent == "newton" and opts.jit  # type: ignore[union-attr]
+    assert opts.max_iterations == spec.plan.max_iterations and opts.tolerance == spec.plan.tolerance
+    direct = build.plan_options(validate_data({"plan": {"method": "direct", "jit": False}}))
+    assert type(direct).__name__ == "DirectOptions" and not direct.jit
     np.testing.assert_allclose(p.control_weight, np.diag([0.1, 0.2]))
     assert p.z0[3:6] == pytest.approx([1.5, 0.5, 0.0])
     assert p.z0[7] == pytest.approx(math.radians(15.0))

@@ -93,12 +93,12 @@ def test_simulate_rejects_inputs_outside_the_box(experiments: Path, tmp_path: Pa
 
 def test_a_planning_failure_exits_1_and_marks_the_run_failed(experiments: Path, tmp_path: Path,
                                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    import fishexp.planner as planner
+    import fishexp.planning as planning
 
     def fail(*args: object, **kwargs: object) -> None:
-        raise planner.PlanningError("line search cannot decrease J")
+        raise planning.PlanningError("line search cannot decrease J")
 
-    monkeypatch.setattr(planner, "solve", fail)
+    monkeypatch.setattr(planning, "solve", fail)
     out = tmp_path / "run"
     result = runner.invoke(app, ["plan", str(experiments / "smoke.yaml"), "--out", str(out), "-q"])
     assert result.exit_code == 1

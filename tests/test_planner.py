@@ -12,9 +12,17 @@ from scipy.integrate import solve_ivp
 from fishexp.constraints import InputBox
 from fishexp.ergodic import ErgodicBasis, GaussianPDF
 from fishexp.model import FishModel
-from fishexp.planner import PlanningError, PlanProblem, PlanResult, plan_metrics, solve
-from fishexp.planner.dynamics import horizon
-from fishexp.planner.problem import objective_parts
+from fishexp.planning import (
+    DirectOptions,
+    PlanningError,
+    PlanProblem,
+    PlanSolution,
+    PtoOptions,
+    plan_metrics,
+    solve,
+)
+from fishexp.planning.dynamics import horizon
+from fishexp.planning.problem import objective_parts
 
 SIZE = (6.0, 2.0)
 
@@ -31,13 +39,22 @@ def paper_like(
     args: dict[str, object] = dict(
         model=FishModel(preset="paper_literal"), inputs="u", box=InputBox.u(), basis=basis,
         phi=phi, z0=z0, horizon=2.5, dt=0.1, substeps=8, ergodic_weight=20.0,
-        control_weight=0.01 * np.eye(2), max_iterations=15,
+        control_weight=0.01 * np.eye(2), barrier_weight=1000.0, domain_barrier=True,
     )
     args.update(kw)
     return PlanProblem(**args)  # type: ignore[arg-type]
 
 
-def reintegration_error(problem: PlanProblem, result: PlanResult) -> float:
+def pto(descent: str = "newton", max_iterations: int = 15, **kw: object) -> PtoOptions:
+    return PtoOptions(descent=descent, max_iterations=max_iterations, tolerance=1e-6,  # type: ignore[arg-type]
+                      starts=None, jit=True, **kw)  # type: ignore[arg-type]
+
+
+def direct(max_iterations: int = 300) -> DirectOptions:
+    return DirectOptions(max_iterations=max_iterations, tolerance=1e-6, jit=True)
+
+
+def reintegration_error(problem: PlanProblem, result: PlanSolution) -> float:
     """Largest position gap between z_{i+1} and an accurate re-integration from z_i with w_i."""
 
     def f(_t: float, z: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -53,8 +70,8 @@ def reintegration_error(problem: PlanProblem, result: PlanResult) -> float:
 
 @pytest.mark.parametrize("descent", ["newton", "riccati"])
 def test_pto_objective_decreases_monotonically(descent: str) -> None:
-    p = paper_like(descent=descent, max_iterations=10)
-    r = solve(p, "pto")
+    p = paper_like()
+    r = solve(p, pto(descent, 10))
     J = [h["objective"] for h in r.history]
     assert len(J) >= 2 and J[-1] < J[0]
     assert all(b <= a + 1e-12 for a, b in itertools.pairwise(J))
@@ -69,8 +86,8 @@ def test_pto_objective_decreases_monotonically(descent: str) -> None:
 
 
 def test_pto_plan_is_a_true_trajectory() -> None:
-    p = paper_like(max_iterations=8)
-    r = solve(p, "pto")
+    p = paper_like()
+    r = solve(p, pto(max_iterations=8))
     assert r.z.shape == (p.n_intervals + 1, 8) and r.w.shape == (p.n_intervals, 2)
     np.testing.assert_allclose(r.z[0], p.z0)
     assert reintegration_error(p, r) < 5e-4
@@ -79,25 +96,26 @@ def test_pto_plan_is_a_true_trajectory() -> None:
 def test_projection_returns_dynamically_feasible_trajectory() -> None:
     """Projection of an arbitrary (infeasible) curve lands on the dynamics."""
     p = paper_like()
-    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
+    hz, _ = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals, True)
     w = np.zeros((p.n_intervals, 2))
     z = hz.rollout(p.z0, w)
     rng = np.random.default_rng(0)
     alpha = z + 0.01 * rng.standard_normal(z.shape) * np.array([1, 1, 1, 1, 1, 1, 0.01, 1e-5])
     A, B = hz.linearize(z, w)
-    from fishexp.planner.pto import lqr_gains, projection_weights
+    from fishexp.planning.dynamics import lqr_gains
+    from fishexp.planning.lq import projection_weights
 
-    q, rr = projection_weights(p)
+    q, rr = projection_weights(p, pto())
     K = lqr_gains(A, B, p.dt * np.diag(q), p.dt * np.diag(rr))
     zp, wp = hz.project(p.z0, alpha, w + 0.01, K)
-    res = PlanResult(p.t, zp, wp, [], False, "", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "test")
+    res = PlanSolution(p.t, zp, wp, [], False, "", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, "test")
     assert reintegration_error(p, res) < 5e-4
 
 
 def test_bounds_and_domain_kept_with_pdf_near_a_wall() -> None:
     # Target hugging the bottom wall: without the barrier the plan walks out of the domain.
-    p = paper_like(mean=(3.0, 0.15), start=(2.5, 0.4, -0.3), max_iterations=15)
-    r = solve(p, "pto")
+    p = paper_like(mean=(3.0, 0.15), start=(2.5, 0.4, -0.3))
+    r = solve(p, pto())
     m = plan_metrics(p, r)
     assert m["max_input_violation"] == 0.0
     assert m["max_rate_violation"] == 0.0
@@ -105,14 +123,14 @@ def test_bounds_and_domain_kept_with_pdf_near_a_wall() -> None:
 
 
 def test_newton_beats_riccati_at_the_same_budget() -> None:
-    newton = solve(paper_like(descent="newton", max_iterations=12), "pto")
-    riccati = solve(paper_like(descent="riccati", max_iterations=12), "pto")
+    newton = solve(paper_like(), pto("newton", 12))
+    riccati = solve(paper_like(), pto("riccati", 12))
     assert newton.objective < riccati.objective
 
 
 def test_direct_satisfies_hard_bounds() -> None:
-    p = paper_like(horizon=2.0, max_iterations=300)
-    r = solve(p, "direct")
+    p = paper_like(horizon=2.0)
+    r = solve(p, direct())
     m = plan_metrics(p, r)
     assert m["max_input_violation"] <= 1e-7
     assert m["max_rate_violation"] <= 1e-7
@@ -132,8 +150,8 @@ def test_plan_metrics_violations() -> None:
     z = np.tile(p.z0, (n + 1, 1))
     w = np.zeros((n, 2))
     parts = objective_parts(p, z, w)
-    res = PlanResult(p.t, z, w, [{}], True, "", 0.1, 0.2, parts.objective,
-                     parts.ergodic_metric, parts.control_effort, parts.barrier, "test")
+    res = PlanSolution(p.t, z, w, [{}], True, "", 0.1, 0.2, 0.0, parts.objective,
+                       parts.ergodic_metric, parts.control_effort, parts.barrier, "test")
     m = plan_metrics(p, res)
     keys = {"ergodic_metric", "objective", "control_effort", "barrier", "iterations", "converged",
             "solve_time_s", "build_time_s", "max_input_violation", "max_rate_violation",
@@ -155,7 +173,7 @@ def test_plan_metrics_violations() -> None:
 def test_planning_error_on_nan() -> None:
     z0 = np.array([np.nan, 0.0, 0.0, 2.4, 0.7, 0.3, 0.005, 0.0])
     with pytest.raises(PlanningError, match="non-finite"):
-        solve(paper_like(z0=z0), "pto")
+        solve(paper_like(z0=z0), pto())
 
 
 def test_invalid_problems_are_rejected() -> None:
@@ -163,16 +181,16 @@ def test_invalid_problems_are_rejected() -> None:
         paper_like(z0=np.array([0.3, 0, 0, 2.4, 0.7, 0.3, 0.8, 0.0]))
     with pytest.raises(ValueError, match="multiple"):
         paper_like(horizon=2.55)
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(TypeError, match="PtoOptions or DirectOptions"):
         solve(paper_like(), "bogus")  # type: ignore[arg-type]
 
 
 def test_newton_no_worse_than_direct() -> None:
     """The multi-start condensed Newton reaches at least IPOPT's objective (same discrete J,
     hard bounds there, barrier here) with a feasible plan."""
-    newton = solve(paper_like(max_iterations=60), "pto")
-    direct = solve(paper_like(max_iterations=300), "direct")
-    assert newton.objective <= direct.objective * (1 + 1e-3)
+    newton = solve(paper_like(), pto(max_iterations=60))
+    ipopt = solve(paper_like(), direct())
+    assert newton.objective <= ipopt.objective * (1 + 1e-3)
     p = paper_like()
     m = plan_metrics(p, newton)
     assert m["max_input_violation"] == m["max_rate_violation"] == m["max_domain_violation"] == 0
@@ -180,55 +198,38 @@ def test_newton_no_worse_than_direct() -> None:
 
 
 def test_multi_start_history_is_that_of_the_winner() -> None:
-    p = paper_like(max_iterations=20)
+    p = paper_like()
     seen: list[dict[str, float]] = []
-    r = solve(p, "pto", callback=seen.append)
+    r = solve(p, pto(max_iterations=20), callback=seen.append)
     assert seen == r.history
     assert [h["iteration"] for h in r.history] == list(range(len(r.history)))
     assert r.history[-1]["objective"] == r.objective
 
 
+def lqr_gains_numpy(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Reference: time-varying discrete LQR gains by the textbook backward Riccati recursion."""
+    n = A.shape[0]
+    K = np.empty((n, 2, 8))
+    P = Q.copy()
+    for i in range(n - 1, -1, -1):
+        PB = P @ B[i]
+        K[i] = np.linalg.solve(R + B[i].T @ PB, PB.T @ A[i])
+        P = Q + A[i].T @ P @ (A[i] - B[i] @ K[i])
+        P = 0.5 * (P + P.T)
+    return K
+
+
 def test_lqr_gains_match_the_numpy_recursion() -> None:
-    from fishexp.planner.pto import lqr_gains, lqr_gains_numpy
+    from fishexp.planning.dynamics import lqr_gains
 
     rng = np.random.default_rng(3)
     n = 7
     A = np.eye(8) + 0.05 * rng.standard_normal((n, 8, 8))
     B = 0.1 * rng.standard_normal((n, 8, 2))
     Q, R = np.diag(rng.random(8)), np.diag(rng.random(2) + 0.1)
-    np.testing.assert_allclose(lqr_gains(A, B, Q, R), lqr_gains_numpy(A, B, Q, R),
-                               rtol=1e-10, atol=1e-12)
-
-
-def test_newton_system_routes_agree() -> None:
-    """Both condensings of the Gauss-Newton term (tall factor / position Hessian) give the same
-    Newton matrix, with a barrier column active."""
-    from fishexp.planner import pto
-    from fishexp.planner.dynamics import lqr_gains
-    from fishexp.planner.problem import derivatives
-
-    p = paper_like()
-    hz = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals)
-    w = np.full((p.n_intervals, 2), 0.01)
-    z = hz.rollout(p.z0, w)
-    A, B = hz.linearize(z, w)
-    q, rr = pto.projection_weights(p)
-    K = lqr_gains(A, B, p.dt * np.diag(q), p.dt * np.diag(rr))
-    d = derivatives(p, z, w, hessian=True)
-    d.hz_diag[:, 3] += 5.0
-    lm_z = np.zeros(8)
-    lm_z[6:8] = 1e-3
-    out = {}
-    old = pto.GN_ROUTE
-    try:
-        for route in ("rows", "hessian"):
-            pto.GN_ROUTE = route
-            out[route] = pto.newton_system(A, B, K, d, p.dt * p.control_weight, lm_z,
-                                           np.full(2, 1e-3))
-    finally:
-        pto.GN_ROUTE = old
-    for a, b in zip(out["rows"], out["hessian"], strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.max(np.abs(a)))
+    for jit in (False, True):
+        np.testing.assert_allclose(lqr_gains(A, B, Q, R, jit), lqr_gains_numpy(A, B, Q, R),
+                                   rtol=1e-10, atol=1e-12)
 
 
 def test_buffered_call_matches_casadi() -> None:
@@ -236,7 +237,7 @@ def test_buffered_call_matches_casadi() -> None:
     filled in, a one-step argument repeated over the map)."""
     import casadi as ca
 
-    from fishexp.planner.dynamics import _Buffered
+    from fishexp.planning.buffered import BufferedFunction
 
     x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2, 2)
     f = ca.Function("f", [x, y], [ca.jacobian(ca.vertcat(x[0] * y[0, 1], ca.sin(x[2])), x),
@@ -245,18 +246,18 @@ def test_buffered_call_matches_casadi() -> None:
     rng = np.random.default_rng(1)
     X, Y = rng.standard_normal((3, 4)), rng.standard_normal((2, 2))
     ref = [np.asarray(r) for r in fm(X, Y)]
-    got = _Buffered(fm)(X, Y)
+    got = BufferedFunction(fm)(X, Y)
     for a, b in zip(ref, got, strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-14)
 
 
 def test_lower_inverse() -> None:
-    from fishexp.planner.pto import _lower_inverse
+    from fishexp.planning.qp import lower_inverse
 
     rng = np.random.default_rng(2)
     for n in (5, 130, 257):
         A = rng.standard_normal((n, n))
         L = np.linalg.cholesky(A @ A.T + n * np.eye(n))
-        Li = _lower_inverse(L)
+        Li = lower_inverse(L)
         np.testing.assert_allclose(Li @ L, np.eye(n), atol=1e-12)
         assert np.all(np.triu(Li, 1) == 0.0)

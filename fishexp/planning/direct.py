@@ -20,14 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.planner.dynamics import _step, horizon
-from fishexp.planner.problem import (
-    PlanningError,
-    PlanProblem,
-    PlanResult,
-    _bounds,
-    objective_parts,
-)
+from fishexp.planning.dynamics import horizon, step_functions
+from fishexp.planning.guesses import initial_guess
+from fishexp.planning.options import DirectOptions
+from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
+from fishexp.planning.solution import PlanSolution
 
 _NLP_CACHE: dict[tuple[Any, ...], Any] = {}
 
@@ -86,7 +83,7 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     n, basis = problem.n_intervals, problem.basis
     K = basis.K
     L1, L2 = problem.domain
-    step = _step(problem.model, problem.inputs, problem.dt, problem.substeps)
+    step, _ = step_functions(problem.model, problem.inputs, problem.dt, problem.substeps, False)
     Z = ca.MX.sym("Z", 8, n + 1)
     W = ca.MX.sym("W", 2, n)
     phi = ca.MX.sym("phi", K + 1, K + 1)
@@ -120,25 +117,26 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     return ca.nlpsol("plan_direct", "ipopt", nlp, opts), recorder
 
 
-def _solver(problem: PlanProblem) -> tuple[tuple[Any, Any], float]:
+def _solver(problem: PlanProblem, options: DirectOptions) -> tuple[tuple[Any, Any], float]:
     """Cached NLP solver for this problem shape with its iterate recorder, and the time it took
     to build (0 if cached)."""
-    tol = min(max(problem.tolerance, 1e-10), 1e-6)
+    tol = min(max(options.tolerance, 1e-10), 1e-6)
     key = (
         problem.model, problem.inputs, float(problem.dt), int(problem.substeps),
-        problem.n_intervals, problem.basis.K, problem.domain, int(problem.max_iterations), tol,
+        problem.n_intervals, problem.basis.K, problem.domain, int(options.max_iterations), tol,
     )
     if key in _NLP_CACHE:
         return _NLP_CACHE[key], 0.0
     t0 = time.perf_counter()
-    solver = _build(problem, problem.max_iterations, tol)
+    solver = _build(problem, options.max_iterations, tol)
     _NLP_CACHE[key] = solver
     return solver, time.perf_counter() - t0
 
 
 def solve_direct(
-    problem: PlanProblem, callback: Callable[[dict[str, float]], None] | None = None
-) -> PlanResult:
+    problem: PlanProblem, options: DirectOptions,
+    callback: Callable[[dict[str, float]], None] | None = None,
+) -> PlanSolution:
     """Solve the transcribed problem with IPOPT, warm-started from PTO's initial guess.
 
     ``history`` holds IPOPT's per-iteration objective (without barrier: hard bounds), primal
@@ -147,17 +145,16 @@ def solve_direct(
     ``dir_derivative`` is NaN (IPOPT has none).
     ``callback`` receives the records after the solve.
     """
-    from fishexp.planner.pto import initial_guess
-
     t_build = time.perf_counter()
-    (solver, recorder), _ = _solver(problem)
-    hz = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, problem.n_intervals)
+    (solver, recorder), _ = _solver(problem, options)
+    hz, compile_s = horizon(problem.model, problem.inputs, problem.dt, problem.substeps,
+                            problem.n_intervals, options.jit)
     build = time.perf_counter() - t_build  # ~0 when both were cached
 
     t0 = time.perf_counter()
     n = problem.n_intervals
-    z_init, w_init = initial_guess(problem, hz)
-    b = _bounds(problem)
+    z_init, w_init = initial_guess(problem, options.initial_rates, hz)
+    b = problem.bounds
     zlo = np.full((n + 1, 8), -np.inf)
     zhi = np.full((n + 1, 8), np.inf)
     zlo[:, b.z_index], zhi[:, b.z_index] = b.z_lo, b.z_hi
@@ -212,9 +209,10 @@ def solve_direct(
             callback(h)
     status = str(stats["return_status"])
     converged = bool(stats.get("success", False))
-    return PlanResult(
+    return PlanSolution(
         t=problem.t, z=z, w=w, history=history, converged=converged,
         message=f"IPOPT: {status}", solve_time_s=time.perf_counter() - t0, build_time_s=build,
+        compile_time_s=compile_s,
         objective=parts.objective, ergodic_metric=parts.ergodic_metric,
         control_effort=parts.control_effort, barrier=parts.barrier, method="direct",
     )

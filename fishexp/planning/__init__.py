@@ -1,0 +1,42 @@
+"""Ergodic trajectory planning (SPEC §4): the problem (:class:`PlanProblem`), kept apart from the
+methods that solve it, chosen by their options: :class:`PtoOptions` (projection-based trajectory
+optimisation, ``newton`` or ``riccati`` descent metric) or :class:`DirectOptions` (CasADi
+multiple shooting + IPOPT). All methods optimise the same discrete objective
+(:mod:`fishexp.planning.problem`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from fishexp.planning.options import DirectOptions, PtoOptions
+from fishexp.planning.problem import PlanningError, PlanProblem
+from fishexp.planning.solution import PlanSolution, plan_metrics
+
+__all__ = [
+    "DirectOptions",
+    "PlanProblem",
+    "PlanSolution",
+    "PlanningError",
+    "PtoOptions",
+    "plan_metrics",
+    "solve",
+]
+
+Callback = Callable[[dict[str, float]], None]
+
+
+def solve(
+    problem: PlanProblem, options: PtoOptions | DirectOptions, callback: Callback | None = None
+) -> PlanSolution:
+    """Plan with the method that ``options`` configure; ``callback`` receives each iteration's
+    record (PTO: per iteration including the initial guess; direct: per IPOPT iteration)."""
+    if isinstance(options, PtoOptions):
+        from fishexp.planning.pto import solve_pto
+
+        return solve_pto(problem, options, callback)
+    if isinstance(options, DirectOptions):
+        from fishexp.planning.direct import solve_direct
+
+        return solve_direct(problem, options, callback)
+    raise TypeError(f"options must be PtoOptions or DirectOptions, got {type(options).__name__}")

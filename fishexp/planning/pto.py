@@ -1,0 +1,283 @@
+"""Projection-based trajectory optimisation (Miller & Murphey), discrete time (SPEC §4 ``pto``).
+
+Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. One iteration:
+
+1. linearise ``A_i = dF/dz``, ``B_i = dF/dw`` (exact CasADi Jacobians, one mapped call);
+2. LQR gains ``K_i`` along the iterate define the projection operator
+   ``w_i = mu_i + K_i (alpha_i - z_i)``, ``z_{i+1} = F(z_i, w_i)``, with the rate saturated so
+   that inputs and rates stay inside their (barrier-edge) boxes;
+3. descent direction ``zeta = (dz, dw)`` minimising ``DJ . zeta + 1/2 <zeta, zeta>`` subject to
+   ``dz_{i+1} = A_i dz_i + B_i dw_i``, ``dz_0 = 0``, with the metric either ``riccati`` (the
+   paper's ``Q = I``, ``R``; :mod:`fishexp.planning.lq`) or ``newton`` (the exact ergodic
+   Gauss-Newton Hessian, condensed over the horizon: :mod:`fishexp.planning.condensing`, plus an
+   adaptive Levenberg-Marquardt term, with hard bounds through :mod:`fishexp.planning.qp`);
+4. Armijo backtracking on ``gamma`` (expanding past 1 while ``J`` keeps decreasing), each
+   trial curve ``(z, w) + gamma zeta`` mapped back onto the dynamics by the projection.
+
+Without a user guess, ``newton`` starts from the candidate guesses of
+:mod:`fishexp.planning.guesses` and keeps the best after a few iterations (successive halving).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from fishexp.planning import guesses
+from fishexp.planning.condensing import newton_system
+from fishexp.planning.dynamics import horizon, lqr_gains
+from fishexp.planning.lq import projection_weights, riccati_direction
+from fishexp.planning.options import PtoOptions
+from fishexp.planning.problem import (
+    Derivatives,
+    ObjectiveParts,
+    PlanningError,
+    PlanProblem,
+    check_finite,
+    derivatives,
+    objective_parts,
+)
+from fishexp.planning.qp import constrained_direction, pd_solve
+from fishexp.planning.solution import PlanSolution
+
+Callback = Callable[[dict[str, float]], None]
+
+
+def _record(it: int, parts: ObjectiveParts, step: float, dder: float) -> dict[str, float]:
+    return {
+        "iteration": it,
+        "objective": parts.objective,
+        "ergodic_metric": parts.ergodic_metric,
+        "control_effort": parts.control_effort,
+        "step": step,
+        "dir_derivative": dder,
+    }
+
+
+class _Context:
+    """What every run of one problem shares: dynamics, weights, limits."""
+
+    def __init__(self, problem: PlanProblem, options: PtoOptions) -> None:
+        self.problem, self.options = problem, options
+        n = self.n = problem.n_intervals
+        self.hz, self.compile_time_s = horizon(
+            problem.model, problem.inputs, problem.dt, problem.substeps, n, options.jit)
+        dt = problem.dt
+        self.Rd = dt * problem.control_weight
+        qp, rp = projection_weights(problem, options)
+        self.Qp, self.Rp = dt * np.diag(qp), dt * np.diag(rp)
+        self.Qd = dt * np.eye(8)  # paper metric: Q = I on the state
+        # Levenberg-Marquardt shape (box-normalised inputs and rates).
+        self.lm_shape_p = (problem.box.hi - problem.box.lo) ** -2.0
+        self.lm_shape_w = (problem.box.rate_hi - problem.box.rate_lo) ** -2.0
+        bnd = problem.bounds
+        ni = 2 if problem.domain_barrier else 0  # input entries follow X, Y in the bounds
+        self.limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
+
+    def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # The paper's metric ignores the bounds, so its steps cross them by a lot and a
+        # saturated projection would no longer follow the direction: barrier only there.
+        limits = self.limits if self.options.descent == "newton" else None
+        return self.hz.project(self.problem.z0, alpha, mu, K, limits)
+
+
+class _Run:
+    """One PTO descent from one initial guess, advanced an iteration at a time."""
+
+    def __init__(self, ctx: _Context, z: np.ndarray, w: np.ndarray) -> None:
+        self.ctx = ctx
+        self.z, self.w = z, w
+        self.parts = objective_parts(ctx.problem, z, w)
+        self.history = [_record(0, self.parts, 0.0, float("nan"))]
+        self.lm = ctx.options.lm_initial
+        self.done: str | None = None  # stopping message once finished
+        self.converged = False
+        self.error: PlanningError | None = None
+        self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
+
+    @property
+    def objective(self) -> float:
+        return self.parts.objective
+
+    def _finish(self, converged: bool, message: str) -> None:
+        self.converged, self.done = converged, message
+
+    def _newton(
+        self, A: np.ndarray, B: np.ndarray, K: np.ndarray, d: Derivatives
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        ctx, opts, n = self.ctx, self.ctx.options, self.ctx.n
+        check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
+        # Positive definite by construction: the LM term goes straight into the system.
+        lm_z = np.zeros(8)
+        lm_z[6:8] = self.lm * ctx.lm_shape_p
+        M, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, lm_z, self.lm * ctx.lm_shape_w,
+                                     opts.condensing, opts.sweep_min_n)
+        dv = None
+        if 2 * n <= opts.qp_max_variables:
+            dv = constrained_direction(ctx.problem, opts, self.z, self.w, M, g, Sm, Tm)
+        if dv is None:
+            dv = pd_solve(M, -g)
+        pred = -float(g @ dv + 0.5 * dv @ M @ dv)
+        return (Sm @ dv).reshape(n + 1, 8), (Tm @ dv).reshape(n, 2), pred
+
+    def iterate(self) -> None:
+        """One PTO iteration (no-op once finished); failures end the run with ``error``."""
+        if self.done is not None:
+            return
+        try:
+            self._iterate()
+        except PlanningError as e:
+            self.error = e
+            self._finish(False, str(e))
+
+    def _line_search(
+        self, dz: np.ndarray, dw: np.ndarray, dder: float, K: np.ndarray
+    ) -> tuple[float, tuple[np.ndarray, np.ndarray, ObjectiveParts] | None]:
+        """Armijo backtracking, then (newton, full step accepted) an expanding search: along
+        directions of negative or small curvature the PD model under-steps."""
+        ctx, problem, opts = self.ctx, self.ctx.problem, self.ctx.options
+        z, w, parts = self.z, self.w, self.parts
+        gamma, accepted = 1.0, None
+        for _ in range(opts.max_backtracks):
+            zt, wt = ctx.project(z + gamma * dz, w + gamma * dw, K)
+            if np.all(np.isfinite(zt)) and np.all(np.isfinite(wt)):
+                pt = objective_parts(problem, zt, wt)
+                if np.isfinite(pt.objective) and (
+                    pt.objective <= parts.objective + opts.armijo_slope * gamma * dder
+                ):
+                    accepted = (zt, wt, pt)
+                    break
+            gamma *= opts.armijo_shrink
+        if accepted is not None and gamma >= 0.999 and opts.descent == "newton":
+            for _ in range(opts.expand):
+                g2 = 2.0 * gamma
+                zt, wt = ctx.project(z + g2 * dz, w + g2 * dw, K)
+                if not (np.all(np.isfinite(zt)) and np.all(np.isfinite(wt))):
+                    break
+                pt = objective_parts(problem, zt, wt)
+                if not (np.isfinite(pt.objective) and pt.objective < accepted[2].objective):
+                    break
+                gamma, accepted = g2, (zt, wt, pt)
+        return gamma, accepted
+
+    def _iterate(self) -> None:
+        ctx, problem, opts = self.ctx, self.ctx.problem, self.ctx.options
+        z, w, parts = self.z, self.w, self.parts
+        it = len(self.history)
+        A, B = ctx.hz.linearize(z, w)
+        newton = opts.descent == "newton"
+        d = derivatives(problem, z, w, hessian=newton)
+        check_finite("pto linearisation", A, B, d.gz, d.gw)
+        K = lqr_gains(A, B, ctx.Qp, ctx.Rp, opts.jit)
+        if newton:
+            dz, dw, pred = self._newton(A, B, K, d)
+        else:
+            dz, dw = riccati_direction(A, B, d, ctx.Qd, ctx.Rd)
+            pred = float("nan")
+        check_finite("pto descent direction", dz, dw)
+        dder = float(np.sum(d.gz * dz) + np.sum(d.gw * dw))
+        if abs(dder) < opts.tolerance:
+            self._finish(True, f"|DJ.zeta| = {abs(dder):.3g} < tolerance")
+            return
+        if dder > 0:
+            raise PlanningError(f"pto: not a descent direction (DJ.zeta = {dder:.3g}) at iteration {it}")
+        gamma, accepted = self._line_search(dz, dw, dder, K)
+        if accepted is None:
+            # Near a stationary point rounding alone can defeat Armijo: that is convergence.
+            if abs(dder) <= 1e-8 * max(abs(parts.objective), 1e-300):
+                self._finish(True, "line search at rounding level")
+                return
+            if newton and self.retries < opts.lm_retries:
+                # Shorter, better-modelled steps: raise the LM weight and try again.
+                self.retries += 1
+                self.lm = min(max(self.lm * 100.0, 1e-3), opts.lm_max)
+                return
+            raise PlanningError(
+                f"pto: the line search cannot decrease J at iteration {it} "
+                f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})"
+            )
+        if newton:
+            # Trust-region bookkeeping on the ratio of actual to predicted decrease.
+            rho = (parts.objective - accepted[2].objective) / max(pred, 1e-300)
+            if gamma >= 0.999 and rho > 0.75:  # (gamma > 1: expanded)
+                self.lm = max(self.lm / 4.0, opts.lm_min)
+            elif not (gamma >= 0.999 and rho > 0.25):
+                self.lm = min(self.lm * (4.0 if gamma < 0.1 else 2.0), opts.lm_max)
+        self.retries = 0
+        J_old = parts.objective
+        self.z, self.w, self.parts = accepted
+        self.history.append(_record(it, self.parts, gamma, dder))
+        if gamma >= 0.999 and abs(J_old - self.parts.objective) <= opts.rel_change_tol * abs(J_old):
+            self._finish(True, "relative objective change below 1e-10")
+
+
+def solve_pto(
+    problem: PlanProblem, options: PtoOptions, callback: Callback | None = None
+) -> PlanSolution:
+    """Run PTO on ``problem``; see the module docstring.
+
+    With the ``newton`` metric and no user guess, the descent starts from the candidate guesses
+    and keeps the best ones after a few iterations (``options.multi_start``); the returned
+    history is that of the winning start.
+    """
+    from fishexp.planning.blas import single_thread
+
+    if problem.n_intervals > options.single_thread_max_n:  # big dense products: threads pay off
+        return _solve_pto(problem, options, callback)
+    with single_thread():
+        return _solve_pto(problem, options, callback)
+
+
+def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | None) -> PlanSolution:
+    t_build = time.perf_counter()
+    ctx = _Context(problem, options)
+    build_time = time.perf_counter() - t_build
+
+    t0 = time.perf_counter()
+    n_starts = options.n_starts(problem.n_intervals)
+    multi = options.descent == "newton" and options.initial_rates is None and n_starts > 1
+    # One start: the lowest-J candidate (as riccati and direct); several: by priority.
+    found = guesses.starts(problem, options.initial_rates, ctx.hz, by_priority=multi,
+                           limit=n_starts if multi else None)
+    if not found:
+        raise PlanningError("pto: every initial guess gives a non-finite trajectory")
+    check_finite("pto initial guess", *found[0])
+    if multi:
+        found = found[:n_starts]
+        multi = len(found) > 1
+    runs = [_Run(ctx, z, w) for z, w in (found if multi else found[:1])]
+    if multi:
+        for iters, keep in options.multi_start:
+            for r in runs:
+                for _ in range(min(iters, options.max_iterations - len(r.history) + 1)):
+                    r.iterate()
+            ok = [r for r in runs if r.error is None] or runs
+            runs = sorted(ok, key=lambda r: r.objective)[:keep]
+    run = runs[0]
+    reported = 0
+
+    def report() -> None:
+        nonlocal reported
+        if callback is not None:
+            for h in run.history[reported:]:
+                callback(h)
+        reported = len(run.history)
+
+    report()
+    while run.done is None and len(run.history) <= options.max_iterations:
+        run.iterate()
+        report()
+    message = run.done or f"maximum iterations ({options.max_iterations}) reached"
+    solution = PlanSolution(
+        t=problem.t, z=run.z, w=run.w, history=run.history, converged=run.converged,
+        message=message, solve_time_s=time.perf_counter() - t0, build_time_s=build_time,
+        compile_time_s=ctx.compile_time_s, objective=run.objective,
+        ergodic_metric=run.parts.ergodic_metric, control_effort=run.parts.control_effort,
+        barrier=run.parts.barrier, method=f"pto-{options.descent}",
+    )
+    if run.error is not None:
+        run.error.result = solution
+        raise run.error
+    return solution
