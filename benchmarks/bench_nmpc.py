@@ -1,7 +1,8 @@
 """NMPC benchmarks (issue goal 3): every fishexp solver, with and without JIT, and do-mpc, on one
 fixed tracking problem.
 
-Problem: ``experiments/physical.yaml``'s track section through ``fishexp.build.track_problem``
+Problem: ``experiments/physical.yaml``'s track section through ``fishexp.build`` (control problem,
+NMPC options, scenario)
 (corrected preset, alpha inputs, box alpha0 [-50, 50] deg, alpha_a [1.2, 30] deg, rate pi/2,
 Tp = 15 steps of delta = 1 s, Q = 0.9 I3, R = 0.001 I2 on u = (u1, u2), plant = non-simplified
 model at sim_dt = delta / 20). Reference: a closed-form figure-eight (:func:`figure_eight`),
@@ -21,16 +22,17 @@ import dataclasses
 import math
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from common import EXPERIMENTS, stats
 
-#: Levenberg-Marquardt damping of the ``rti`` variants below (``TrackProblem.rti_regularization``).
+#: Levenberg-Marquardt damping of the ``rti`` variants below (``NmpcOptions.rti_regularization``).
 RTI_LM = 0.2
 
-#: ``(name, solver, jit)`` or ``(name, solver, jit, TrackProblem overrides)``. The first six are
+#: ``(name, solver, jit)`` or ``(name, solver, jit, NmpcOptions overrides)``. The first six are
 #: the SPEC's solvers with the spec's defaults; ``rti_lm*``: RTI with the Gauss-Newton Hessian
 #: damped by ``RTI_LM * I`` (still one QP per step); ``sqp3_lm_jit``: three such QPs per step.
 CONFIGS: tuple[tuple[Any, ...], ...] = (
@@ -58,8 +60,8 @@ P0_DEG = (0.0, 18.0)  # alpha0, alpha_a of the reference at t = 0 (~3.7 cm/s cru
 
 
 def figure_eight(t_end: float, dt: float = 0.25) -> Any:
-    """The fixed reference as a :class:`fishexp.nmpc.Reference` (heading along the path)."""
-    from fishexp.nmpc import Reference
+    """The fixed reference as a :class:`fishexp.tracking.Reference` (heading along the path)."""
+    from fishexp.tracking import Reference
 
     t = np.arange(0.0, t_end + dt / 2, dt)
     w = 2 * math.pi / PERIOD
@@ -74,19 +76,46 @@ def figure_eight(t_end: float, dt: float = 0.25) -> Any:
                      vx0=float(speed[0]), vy0=0.0, omega0=omega0)
 
 
-def base_problem(duration: float, cache_dir: Path) -> Any:
-    from fishexp.build import track_problem
+@dataclass(frozen=True)
+class Setup:
+    """One benchmarked tracking configuration: control problem, solver options, scenario."""
+
+    problem: Any
+    options: Any
+    scenario: Any
+
+    def with_(self, **kw: Any) -> Setup:
+        """A copy with fields of the problem, options or scenario changed, by name."""
+        parts: dict[str, dict[str, Any]] = {"problem": {}, "options": {}, "scenario": {}}
+        for key, value in kw.items():
+            owner = next(n for n in parts if key in {f.name for f in dataclasses.fields(getattr(self, n))})
+            parts[owner][key] = value
+        return Setup(*(dataclasses.replace(getattr(self, n), **parts[n]) for n in parts))
+
+    def run(self, ref: Any, controller: Any = None) -> Any:
+        from fishexp.tracking import simulate_closed_loop
+
+        return simulate_closed_loop(self.problem, self.options, self.scenario, ref,
+                                    np.random.default_rng(0), controller=controller)
+
+    def controller(self, cls: Any) -> Any:
+        return cls(self.problem, self.options)
+
+
+def base_problem(duration: float, cache_dir: Path) -> Setup:
+    from fishexp import build
     from fishexp.config import load_spec
 
     # The paper's weights, pinned (physical.yaml itself weights heading a tenth of position), and
     # 2 RK4 sub-steps per delta, as accurate as physical.yaml's 4 on this reference at half the cost.
     spec = load_spec(EXPERIMENTS / "physical.yaml",
                      [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001", "track.substeps=2"])
-    return track_problem(spec, cache_dir=cache_dir)
+    return Setup(build.control_problem(spec), build.nmpc_options(spec, cache_dir=cache_dir),
+                 build.scenario(spec))
 
 
 def _timed_controller_class() -> Any:
-    from fishexp.nmpc import NMPC
+    from fishexp.tracking import NMPC
 
     class TimedNMPC(NMPC):
         """NMPC whose ``step`` wall time (solver + Python around it) is recorded."""
@@ -106,31 +135,31 @@ def _timed_controller_class() -> Any:
 
 def _clear_solver_cache() -> None:
     # Private, but the only way to rebuild in-process (for the cached-build timing).
-    from fishexp import nmpc
+    from fishexp.tracking import backends
 
-    nmpc._SOLVER_CACHE.clear()
+    backends._SOLVER_CACHE.clear()
 
 
-def _offset_rmses(run_one: Any, problem: Any, first: Any) -> dict[str, Any]:
+def _offset_rmses(run_one: Any, setup: Setup, first: Any) -> dict[str, Any]:
     """Position RMSE from every start of :data:`OFFSETS` (the first run is reused when its
-    offset is the problem's)."""
-    from fishexp.closed_loop import track_metrics
+    offset is the setup's)."""
+    from fishexp.tracking import track_metrics
 
     if not RUN_OFFSETS:
         return {}
     out = []
     for off in OFFSETS:
-        if np.allclose(off, problem.initial_offset):
-            out.append(track_metrics(problem, first)["rmse_position"])
+        if np.allclose(off, setup.scenario.initial_offset):
+            out.append(track_metrics(setup.problem, first)["rmse_position"])
         else:
-            pr = dataclasses.replace(problem, initial_offset=off)
-            out.append(track_metrics(pr, run_one(pr))["rmse_position"])
+            run = run_one(setup.with_(initial_offset=off))
+            out.append(track_metrics(setup.problem, run)["rmse_position"])
     return {"rmse_offsets": out, "rmse_offsets_mean": float(np.mean(out)),
             "rmse_offsets_max": float(np.max(out))}
 
 
 def _summarise(runs: list[Any], problem: Any, walls: list[float]) -> dict[str, Any]:
-    from fishexp.closed_loop import track_metrics
+    from fishexp.tracking import track_metrics
 
     times = [row["solve_time_s"] for r in runs for row in r.solver_log]
     iters = [row["iterations"] for r in runs for row in r.solver_log]
@@ -152,19 +181,19 @@ def _summarise(runs: list[Any], problem: Any, walls: list[float]) -> dict[str, A
 
 def bench_fishexp(duration: float, warmup: float, reps: int, cache_dir: Path | None,
                   configs: tuple[tuple[str, str, bool], ...] = CONFIGS, log: Any = print) -> dict[str, Any]:
-    from fishexp.closed_loop import TrackingError, simulate_closed_loop
+    from fishexp.tracking import TrackingError
 
     own_cache = cache_dir is None
     cache = Path(tempfile.mkdtemp(prefix="fishexp-bench-jit-")) if own_cache else Path(cache_dir)
     base = base_problem(duration, cache)
-    ref = figure_eight(duration + base.horizon_steps * base.sample_time + 10.0)
+    ref = figure_eight(duration + base.problem.horizon_steps * base.problem.sample_time + 10.0)
     timed = _timed_controller_class()
     out: dict[str, Any] = {"cache_dir": str(cache), "fresh_cache": own_cache}
     for name, solver, jit, *extra in configs:
-        pr = dataclasses.replace(base, solver=solver, jit=jit, **(extra[0] if extra else {}))
+        pr = base.with_(solver=solver, jit=jit, **(extra[0] if extra else {}))
         _clear_solver_cache()
         t0 = time.perf_counter()
-        ctrl = timed(pr)
+        ctrl = pr.controller(timed)
         first_wall = time.perf_counter() - t0
         entry: dict[str, Any] = {
             "solver": solver, "jit": jit, "first_build_wall_s": first_wall,
@@ -173,22 +202,19 @@ def bench_fishexp(duration: float, warmup: float, reps: int, cache_dir: Path | N
         if jit:
             _clear_solver_cache()
             t0 = time.perf_counter()
-            ctrl = timed(pr)
+            ctrl = pr.controller(timed)
             entry["cached_build_wall_s"] = time.perf_counter() - t0
             entry["cached_build_s"] = ctrl.backend.build_time_s
             entry["cached_compile_s"] = ctrl.backend.compile_time_s  # 0 when loaded from disk
         try:
-            simulate_closed_loop(dataclasses.replace(pr, duration=warmup), ref,
-                                 np.random.default_rng(0), controller=ctrl)
+            pr.with_(duration=warmup).run(ref, ctrl)
             runs = []
             ctrl.step_walls.clear()
             for _ in range(reps):
-                runs.append(simulate_closed_loop(pr, ref, np.random.default_rng(0), controller=ctrl))
-            entry.update(_summarise(runs, pr, ctrl.step_walls))
+                runs.append(pr.run(ref, ctrl))
+            entry.update(_summarise(runs, pr.problem, ctrl.step_walls))
             entry["overrides"] = dict(extra[0]) if extra else {}
-            entry.update(_offset_rmses(
-                lambda p, c=ctrl: simulate_closed_loop(p, ref, np.random.default_rng(0), controller=c),
-                pr, runs[-1]))
+            entry.update(_offset_rmses(lambda p, c=ctrl: p.run(ref, c), pr, runs[-1]))
         except TrackingError as exc:
             entry["error"] = str(exc)
         log(f"  nmpc {name:11s} median {1e3 * (entry.get('median_s') or math.nan):7.3f} ms  "
@@ -209,7 +235,7 @@ def bench_dompc(duration: float, warmup: float, reps: int, log: Any = print) -> 
         return {"error": "do-mpc is not installed (pip install -e '.[bench]')"}
     cache = Path(tempfile.gettempdir())
     base = base_problem(duration, cache)
-    ref = figure_eight(duration + base.horizon_steps * base.sample_time + 10.0)
+    ref = figure_eight(duration + base.problem.horizon_steps * base.problem.sample_time + 10.0)
     t0 = time.perf_counter()
     tracker = dt.DoMpcTracker(base)
     build = time.perf_counter() - t0
@@ -219,13 +245,14 @@ def bench_dompc(duration: float, warmup: float, reps: int, log: Any = print) -> 
     entry = {"version": ver, "first_build_s": build, "first_build_wall_s": build, "compile_s": 0.0,
              "rate_limit": "augmented previous-input states + hard set_nl_cons",
              "transcription": "discrete model (RK4, same substeps), multiple shooting",
-             **_summarise(runs, base, walls)}
-    def run_one(pr: Any) -> Any:
-        tracker.problem = pr  # only the initial offset differs; the MPC itself is unchanged
+             **_summarise(runs, base.problem, walls)}
+
+    def run_one(setup: Setup) -> Any:
+        tracker.setup = setup  # only the initial offset differs; the MPC itself is unchanged
         try:
             return dt.simulate(tracker, ref)
         finally:
-            tracker.problem = base
+            tracker.setup = base
 
     entry.update(_offset_rmses(run_one, base, runs[-1]))
     solver_walls = [row["solver_wall_s"] for r in runs for row in r.solver_log]

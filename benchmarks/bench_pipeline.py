@@ -101,7 +101,7 @@ def _phases(work: Path) -> dict[str, Any]:
     t["import_s"] = time.perf_counter() - t0  # numpy (via common), fishexp, casadi, matplotlib
     t1 = time.perf_counter()
     spec = load_spec(SPEC)
-    pp, tp = build.plan_problem(spec), build.track_problem(spec)
+    pp, tp = build.plan_problem(spec), build.control_problem(spec)
     run = commands.open_run(spec, work, "run", ["bench"])
     t["setup_s"] = time.perf_counter() - t1
     with run.running("run", ["bench"], spec.seed):

@@ -16,10 +16,10 @@ Same problem as :mod:`fishexp.nmpc` (SPEC §5), as close as do-mpc allows:
 * box bounds on ``a``; IPOPT with MUMPS and ``tol = 1e-6`` as fishexp; do-mpc's own warm start
   (the previous solution, unshifted, and its multipliers).
 
-The closed loop mirrors :func:`fishexp.closed_loop.simulate_closed_loop` (no noise): the plant is
-``fishexp.closed_loop.plant_rhs(problem)`` (the non-simplified model) integrated by RK4 at
+The closed loop mirrors :func:`fishexp.tracking.simulate_closed_loop` (no noise): the plant is
+``fishexp.tracking.closed_loop.plant_rhs(scenario)`` (the non-simplified model) integrated by RK4 at
 ``problem.sim_dt`` under a zero-order hold, and the metrics come from
-``fishexp.closed_loop.track_metrics``.
+``fishexp.tracking.track_metrics``.
 """
 
 from __future__ import annotations
@@ -47,20 +47,21 @@ def version() -> str | None:
 
 
 class DoMpcTracker:
-    """A do-mpc MPC for a :class:`fishexp.nmpc.TrackProblem` (alpha inputs)."""
+    """A do-mpc MPC for a benchmark setup (control problem, options, scenario; alpha inputs)."""
 
-    def __init__(self, problem: Any) -> None:
+    def __init__(self, setup: Any) -> None:
         import casadi as ca
 
         from fishexp.model import alpha_to_u, rk4_step
 
+        problem, options = setup.problem, setup.options
         if problem.inputs != "alpha":
             raise ValueError("the do-mpc comparison is written for alpha inputs")
         if problem.control_horizon_steps != problem.horizon_steps:
             raise ValueError("the do-mpc comparison has no control-horizon hold (needs Nc = Np)")
         do_mpc = _quiet_import()
         t0 = time.perf_counter()
-        self.problem = problem
+        self.setup = setup
         n, delta = problem.horizon_steps, problem.sample_time
         ctrl = problem.controller
         model = do_mpc.model.Model("discrete", "SX")
@@ -90,8 +91,8 @@ class DoMpcTracker:
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {
             "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-            "ipopt.tol": float(getattr(problem, "tol", 1e-6)), "ipopt.linear_solver": "mumps",
-            "ipopt.max_iter": int(problem.max_iterations),
+            "ipopt.tol": float(options.tol), "ipopt.linear_solver": "mumps",
+            "ipopt.max_iter": int(options.max_iterations),
             "record_time": True,  # so that stats() has t_wall_total (the solver's own time)
         }
         mpc.set_objective(mterm=mterm, lterm=lterm)
@@ -141,27 +142,24 @@ class DoMpcTracker:
 
 def simulate(tracker: DoMpcTracker, reference: Any, duration: float | None = None) -> Any:
     """Closed loop of the do-mpc controller on fishexp's plant; returns a
-    :class:`fishexp.closed_loop.TrackResult` (``solver_log`` rows carry both times)."""
-    from fishexp.closed_loop import TrackResult, plant_rhs
-    from fishexp.model import alpha_to_u
+    :class:`fishexp.tracking.ClosedLoopSolution` (``solver_log`` rows carry both times)."""
+    from fishexp.model import alpha_to_u, rk4_step
+    from fishexp.tracking import ClosedLoopSolution
+    from fishexp.tracking.closed_loop import plant_rhs
 
-    pr = tracker.problem
-    duration = pr.duration if duration is None else duration
-    ratio, h = pr.steps_per_sample, pr.sim_dt
+    pr, sc = tracker.setup.problem, tracker.setup.scenario
+    duration = sc.duration if duration is None else duration
+    ratio, h = sc.steps_per_sample(pr.sample_time), sc.sim_dt
     m = round(duration / h)
     n_ctrl = math.ceil(m / ratio)
-    f = plant_rhs(pr)
+    f = plant_rhs(sc)
     n_h, delta, box = pr.horizon_steps, pr.sample_time, pr.box
 
     def rk4(x: np.ndarray, a: np.ndarray) -> np.ndarray:
-        k1 = f(x, a)
-        k2 = f(x + h / 2 * k1, a)
-        k3 = f(x + h / 2 * k2, a)
-        k4 = f(x + h * k3, a)
-        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return rk4_step(f, x, a, h)
 
     x = reference.initial_state()
-    x[3:6] += np.asarray(pr.initial_offset)
+    x[3:6] += np.asarray(sc.initial_offset)
     xs, ps = np.empty((m + 1, 6)), np.empty((m + 1, 2))
     xs[0] = x
     p_prev = np.asarray(reference.p0, dtype=float)
@@ -189,7 +187,7 @@ def simulate(tracker: DoMpcTracker, reference: Any, duration: float | None = Non
     t = h * np.arange(m + 1)
     ref = reference.pose(t)
     u1, u2 = alpha_to_u(ps[:, 0], ps[:, 1])
-    return TrackResult(
+    return ClosedLoopSolution(
         t=t, x=xs, p=ps, alpha0=ps[:, 0].copy(), alpha_a=ps[:, 1].copy(), u1=np.asarray(u1),
         u2=np.asarray(u2), ref=ref, err=xs[:, 3:6] - ref, solver_log=log, inputs="alpha",
         sample_time=delta, build_time_s=tracker.build_time_s,

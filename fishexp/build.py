@@ -15,8 +15,8 @@ from fishexp.model import FishModel, TableI, alpha_to_u, both_parametrisations
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.ergodic import ErgodicBasis, TargetPDF
-    from fishexp.nmpc import Reference, TrackProblem
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
+    from fishexp.tracking import ClosedLoopSolution, ControlProblem, NmpcOptions, Reference, Scenario
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -131,34 +131,54 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
                       starts=p.starts, jit=p.jit)
 
 
-def track_problem(spec: ExperimentSpec, cache_dir: Path | None = None) -> TrackProblem:
-    """The NMPC tracking problem (SPEC §5) for the spec: simplified controller, mismatched plant."""
-    from fishexp.nmpc import TrackProblem
+def control_problem(spec: ExperimentSpec) -> ControlProblem:
+    """The NMPC's control problem (SPEC §5): the simplified model as the controller's."""
+    from fishexp.tracking import ControlProblem
+    from fishexp.tracking.stability import stable_substeps
 
     t = spec.track
-    return TrackProblem(
-        controller=fish_model(spec),
-        plant=plant_model(spec),
+    model = fish_model(spec)
+    box = spec.constraints.box(t.inputs)
+    # ``substeps: null``: the fewest RK4 sub-steps stable at the box's top speed (at least 2).
+    substeps = t.substeps if t.substeps is not None else max(
+        2, stable_substeps(model, box, t.sample_time))
+    return ControlProblem(
+        controller=model,
         inputs=t.inputs,
-        box=spec.constraints.box(t.inputs),
+        box=box,
         sample_time=t.sample_time,
         horizon_steps=round(t.horizon / t.sample_time),
         control_horizon_steps=round((t.control_horizon or t.horizon) / t.sample_time),
-        substeps=t.substeps,
+        substeps=substeps,
         Q=np.asarray(t.Q, dtype=float),
         R=np.asarray(t.R, dtype=float),
-        solver=t.solver,
-        jit=t.jit,
-        cache_dir=cache_dir,
+    )
+
+
+def nmpc_options(spec: ExperimentSpec, cache_dir: Path | None = None) -> NmpcOptions:
+    """How the spec's NMPC is solved."""
+    from fishexp.tracking import NmpcOptions
+
+    t = spec.track
+    return NmpcOptions(solver=t.solver, jit=t.jit, tol=t.tol, rti_iterations=t.rti_iterations,
+                       rti_regularization=t.rti_regularization, cache_dir=cache_dir)
+
+
+def scenario(spec: ExperimentSpec) -> Scenario:
+    """The closed-loop scenario (SPEC §5): the mismatched plant and the disturbances."""
+    from fishexp.tracking import Scenario
+
+    t = spec.track
+    if t.sim_dt is None or t.duration is None:  # filled in by the spec's validation
+        raise ValueError("track.sim_dt and track.duration must be resolved")
+    return Scenario(
+        plant=plant_model(spec),
         sim_dt=t.sim_dt,
         duration=t.duration,
         initial_offset=(t.initial_offset.X, t.initial_offset.Y, t.initial_offset.psi),
-        current=tuple(t.current),
-        noise_std=t.noise.std,
+        current=(t.current[0], t.current[1]),
+        noise_std=tuple(float(v) for v in t.noise.std),  # type: ignore[arg-type]
         max_consecutive_failures=t.max_consecutive_failures,
-        tol=t.tol,
-        rti_iterations=t.rti_iterations,
-        rti_regularization=t.rti_regularization,
     )
 
 
@@ -173,9 +193,34 @@ def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> di
     return cols
 
 
+TRACK_COLUMNS: tuple[str, ...] = (
+    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2",
+    "X_ref", "Y_ref", "psi_ref", "e_X", "e_Y", "e_psi",
+)
+SOLVER_COLUMNS: tuple[str, ...] = ("step", "t", "solve_time_s", "iterations", "status", "cost")
+
+
+def track_columns(sol: ClosedLoopSolution) -> dict[str, np.ndarray]:
+    """The SPEC §7 ``track.csv`` columns."""
+    x = sol.x
+    cols = {
+        "t": sol.t, "X": x[:, 3], "Y": x[:, 4], "psi": x[:, 5],
+        "vx": x[:, 0], "vy": x[:, 1], "omega": x[:, 2],
+        "alpha0": sol.alpha0, "alpha_a": sol.alpha_a, "u1": sol.u1, "u2": sol.u2,
+        "X_ref": sol.ref[:, 0], "Y_ref": sol.ref[:, 1], "psi_ref": sol.ref[:, 2],
+        "e_X": sol.err[:, 0], "e_Y": sol.err[:, 1], "e_psi": sol.err[:, 2],
+    }
+    return {k: np.asarray(cols[k]) for k in TRACK_COLUMNS}
+
+
+def solver_columns(sol: ClosedLoopSolution) -> dict[str, list]:
+    """The SPEC §7 ``track_solver.csv`` columns (one row per control step)."""
+    return {k: [row[k] for row in sol.solver_log] for k in SOLVER_COLUMNS}
+
+
 def reference_from_plan(plan: dict[str, np.ndarray], inputs: str) -> Reference:
     """The tracker's reference from the columns of a ``plan.csv``."""
-    from fishexp.nmpc import Reference
+    from fishexp.tracking import Reference
 
     p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
     return Reference(t=plan["t"], X=plan["X"], Y=plan["Y"], psi=plan["psi"], p0=p0,

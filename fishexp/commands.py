@@ -144,17 +144,19 @@ def _write_plan(run: RunDirectory, problem: Any, result: Any) -> None:
 def run_track(spec: ExperimentSpec, problem: Any, plan_cols: dict[str, np.ndarray], run: RunDirectory,
               quiet: bool) -> dict[str, Any]:
     """Close the loop on the plan, write ``track.csv``, ``track_solver.csv`` and ``track`` metrics."""
-    from fishexp.closed_loop import TrackingError, simulate_closed_loop, track_metrics
+    from fishexp import tracking
 
     reference = build.reference_from_plan(plan_cols, problem.inputs)
     rng = np.random.default_rng(spec.seed)
     with _progress_bar(quiet, "NMPC") as update:
         try:
-            result = simulate_closed_loop(problem, reference, rng, progress=update)
-        except TrackingError as exc:
+            result = tracking.simulate_closed_loop(problem, build.nmpc_options(spec), build.scenario(spec),
+                                                   reference, rng, progress=update)
+        except tracking.TrackingError as exc:
             raise ComputationError(f"tracking failed: {exc}") from None
-    run.write_csv("track.csv", result.to_columns())
-    run.write_csv("track_solver.csv", result.solver_columns())
+    track_metrics = tracking.track_metrics
+    run.write_csv("track.csv", build.track_columns(result))
+    run.write_csv("track_solver.csv", build.solver_columns(result))
     basis, phi = build.ergodic_target(spec)
     metrics = track_metrics(problem, result, basis, phi)
     metrics.update(build_time_s=result.build_time_s, compile_time_s=result.compile_time_s)
@@ -226,7 +228,7 @@ def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[st
 def track_spec(spec: ExperimentSpec, source: str, out: Path | None, argv: list[str], plan_dir: Path,
                echo: Echo = _noop, quiet: bool = False) -> tuple[Path, dict[str, Any]]:
     plan_cols = _read_plan_dir(plan_dir)
-    problem = _problem_or_input_error(source, lambda: build.track_problem(spec))
+    problem = _problem_or_input_error(source, lambda: build.control_problem(spec))
     run = open_run(spec, out, "track", argv)
     with run.running("track", argv, spec.seed):
         run.write_csv("plan.csv", plan_cols)  # the reference, so the run stands on its own
@@ -248,7 +250,7 @@ def run_pipeline(spec_path: Path, overrides: list[str], out: Path | None, argv: 
 def run_spec(spec: ExperimentSpec, source: str, out: Path | None, argv: list[str], echo: Echo = _noop,
              quiet: bool = False, command: str = "run") -> tuple[Path, dict[str, Any]]:
     plan_problem = _problem_or_input_error(source, lambda: build.plan_problem(spec))
-    track_problem = _problem_or_input_error(source, lambda: build.track_problem(spec))
+    track_problem = _problem_or_input_error(source, lambda: build.control_problem(spec))
     run = open_run(spec, out, command, argv)
     with run.running(command, argv, spec.seed):
         plan_m = run_plan(spec, plan_problem, run, echo)

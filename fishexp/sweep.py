@@ -225,10 +225,6 @@ def warm_worker() -> None:
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot
 
-    import fishexp.closed_loop
-    import fishexp.commands
-    import fishexp.planning.pto
-    import fishexp.report  # noqa: F401
 
 
 def _local_engine(workers: int) -> Any:

@@ -37,12 +37,13 @@ def test_harness_smallest(bench_run, tmp_path):
     res = json.loads(out.read_text())
     k = res["keys"]
     assert k["nmpc.rti_median_s"] > 0
-    assert k["nmpc.fastest"] == "rti"
-    assert res["nmpc"]["rti_median_s"] == k["nmpc.rti_median_s"]  # nested mirror of the keys
+    rti = res["nmpc"]["rti"]
+    assert rti["n_steps"] == 4 and rti["failures"] == 0  # 4 s of closed loop at delta = 1 s
+    assert rti["median_s"] == k["nmpc.rti_median_s"]
     g = res["growth"]
     assert [c["N"] for c in g["grid"]] == [25, 50]
+    assert all(c["iterations"] == 2 and c["iteration_s"] > 0 for c in g["grid"])
     assert g["slope_vs_N"]["5"] is not None
-    assert res["machine"]["cpus"] >= 1
 
 
 def test_helpers(bench_run):

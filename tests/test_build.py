@@ -34,14 +34,24 @@ def test_input_margin_shrinks_the_planner_box_only() -> None:
     np.testing.assert_allclose(box.lo, full.lo + 0.1 * width)
     np.testing.assert_allclose(box.hi, full.hi - 0.1 * width)
     assert box.rate_upper == full.rate_upper
-    assert build.track_problem(spec).box == full
+    assert build.control_problem(spec).box == full
 
 
-def test_track_problem_applies_mismatch_to_the_plant_only() -> None:
+def test_track_mismatch_applies_to_the_plant_only() -> None:
     spec = validate_data({"track": {"mismatch": {"k_force": 0.8, "k_moment": 1.2, "params": {"C_D": 1.1}}}})
-    t = build.track_problem(spec)
-    assert t.controller.simplified and not t.plant.simplified
-    assert t.plant.k_force == pytest.approx(0.8) and t.controller.k_force == 1.0
-    assert t.plant.k_moment_slope_per_deg == pytest.approx(0.008432 * 1.2)
-    assert t.plant.params.C_D == pytest.approx(0.386 * 1.1) and t.controller.params.C_D == 0.386
+    t, sc = build.control_problem(spec), build.scenario(spec)
+    assert t.controller.simplified and not sc.plant.simplified
+    assert sc.plant.k_force == pytest.approx(0.8) and t.controller.k_force == 1.0
+    assert sc.plant.k_moment_slope_per_deg == pytest.approx(0.008432 * 1.2)
+    assert sc.plant.params.C_D == pytest.approx(0.386 * 1.1) and t.controller.params.C_D == 0.386
     assert t.horizon_steps == 15 and t.control_horizon_steps == 15
+    assert sc.sim_dt == pytest.approx(t.sample_time / 20)  # the spec's default, stated in config
+
+
+def test_track_options_and_scenario_take_the_spec_settings() -> None:
+    spec = validate_data({"track": {"solver": "rti", "rti_iterations": 3, "rti_regularization": 0.2,
+                                    "noise": {"X": 0.01}, "current": [0.01, 0.0], "substeps": None}})
+    opts, sc, t = build.nmpc_options(spec), build.scenario(spec), build.control_problem(spec)
+    assert (opts.solver, opts.rti_iterations, opts.rti_regularization) == ("rti", 3, 0.2)
+    assert sc.noise_std[3] == 0.01 and sc.current == (0.01, 0.0)
+    assert t.substeps >= 2  # null: the fewest stable sub-steps

@@ -110,12 +110,12 @@ def test_a_planning_failure_exits_1_and_marks_the_run_failed(experiments: Path, 
 
 def test_a_tracking_failure_exits_1_and_keeps_the_plan(experiments: Path, tmp_path: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    import fishexp.closed_loop as closed_loop
+    import fishexp.tracking as tracking
 
     def fail(*args: object, **kwargs: object) -> None:
-        raise closed_loop.TrackingError("NMPC solver failed 6 times in a row")
+        raise tracking.TrackingError("NMPC solver failed 6 times in a row")
 
-    monkeypatch.setattr(closed_loop, "simulate_closed_loop", fail)
+    monkeypatch.setattr(tracking, "simulate_closed_loop", fail)
     out = tmp_path / "run"
     result = runner.invoke(app, ["run", str(experiments / "smoke.yaml"), "--out", str(out), "-q"])
     assert result.exit_code == 1 and "tracking failed" in result.stderr

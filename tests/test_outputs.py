@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
 from fishexp.cli import app
 from fishexp.config import load_spec
 from fishexp.results import read_csv
+from tests.helpers import eq23, plan_reintegration_error, track_reintegration_error
 
 REPO = Path(__file__).resolve().parents[1]
 runner = CliRunner()
@@ -24,41 +24,6 @@ SMALL_PHYSICAL = [
     "plan.horizon=60", "plan.dt=0.5", "plan.harmonics=8", "plan.max_iterations=8",
     "track.horizon=5", "track.control_horizon=5", "track.duration=30",
 ]
-
-
-# ----------------------------------------------------------------------------- SPEC §1 again
-def spec_rhs(x: np.ndarray, alpha0: float, u1: float, u2: float, spec, simplified: bool) -> np.ndarray:
-    p = spec.model.params
-    m = math.pi / 4 * p.rho * p.d**2
-    m1, m2, J3 = p.m_b - p.m_ax, p.m_b - p.m_ay, p.J_bz - p.J_az
-    c1, c2, c4 = p.rho * p.S * p.C_D / 2, p.rho * p.S * p.C_L / 2, p.K_D / J3
-    if spec.model.preset == "paper_literal":
-        G, b1, b2, b3 = 1.0, m / (12 * m1 * p.L**2), m / (4 * m2 * p.L**2), m * p.c / (4 * J3 * p.L**2)
-    else:
-        G, b1, b2, b3 = 1 / J3, m * p.L**2 / (12 * m1), m * p.L**2 / (4 * m2), m * p.L**2 * p.c / (4 * J3)
-    km = spec.model.k_moment
-    if simplified:
-        Km = km.simplified
-    else:
-        Km = km.offset + km.slope_per_deg * math.degrees(math.sqrt(alpha0**2 + 1e-8))
-    vx, vy, om, _, _, psi = x
-    V = math.sqrt(vx**2 + vy**2 + spec.model.eps_v**2)
-    beta = math.atan2(vy, vx) if abs(vx) + abs(vy) > 0 else 0.0
-    w2 = spec.model.tail_frequency**2
-    kf = spec.model.k_force
-    return np.array([
-        m2 / m1 * vy * om - c1 / m1 * vx * V + c2 / m1 * vy * V * beta + kf * b1 * w2 * u1,
-        -m1 / m2 * vx * om - c1 / m2 * vy * V - c2 / m2 * vx * V * beta + kf * b2 * w2 * u2,
-        G * (m1 - m2) * vx * vy - c4 * om * math.sqrt(om**2 + spec.model.eps_w**2) - Km * b3 * w2 * u2,
-        vx * math.cos(psi) - vy * math.sin(psi),
-        vx * math.sin(psi) + vy * math.cos(psi),
-        om,
-    ])
-
-
-def eq23(alpha0: np.ndarray, alpha_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s = alpha_a**2
-    return s * (3 - 1.5 * alpha0**2 - 0.375 * s), s * alpha0
 
 
 def gaussian_phi(spec, K: int) -> np.ndarray:
@@ -141,25 +106,7 @@ def test_plan_ergodic_metric_recomputed_from_plan_csv(run_dir) -> None:
 
 def test_plan_csv_is_a_true_trajectory(run_dir) -> None:
     out, spec = run_dir
-    plan = read_csv(out / "plan.csv")
-    inputs = spec.plan.inputs
-    p_cols = ("alpha0", "alpha_a") if inputs == "alpha" else ("u1", "u2")
-    n = len(plan["t"])
-    worst = 0.0
-    for i in range(n - 1):
-        z0 = np.array([plan[k][i] for k in ("vx", "vy", "omega", "X", "Y", "psi", *p_cols)])
-        w = np.array([plan["w1"][i], plan["w2"][i]])
-
-        def f(t, z, w=w):
-            a0 = z[6] if inputs == "alpha" else None
-            u1, u2 = eq23(z[6], z[7]) if inputs == "alpha" else (z[6], z[7])
-            return np.concatenate([spec_rhs(z[:6], a0 or 0.0, u1, u2, spec, simplified=True), w])
-
-        sol = solve_ivp(f, (plan["t"][i], plan["t"][i + 1]), z0, method="DOP853", rtol=1e-10, atol=1e-12)
-        end = sol.y[:, -1]
-        worst = max(worst, math.hypot(end[3] - plan["X"][i + 1], end[4] - plan["Y"][i + 1]))
-        assert end[6:] == pytest.approx([plan[p_cols[0]][i + 1], plan[p_cols[1]][i + 1]], abs=1e-9)
-    assert worst < 5e-4
+    assert plan_reintegration_error(read_csv(out / "plan.csv"), spec) < 5e-4
 
 
 def test_plan_inputs_consistent_and_inside_bounds(run_dir) -> None:
@@ -183,16 +130,7 @@ def test_plan_inputs_consistent_and_inside_bounds(run_dir) -> None:
 
 def test_track_csv_is_a_true_plant_trajectory(run_dir) -> None:
     out, spec = run_dir
-    tr = read_csv(out / "track.csv")
-    n = len(tr["t"])
-    worst = 0.0
-    for i in range(0, n - 1, max(1, (n - 1) // 150)):  # a spread of rows keeps the test quick
-        x0 = np.array([tr[k][i] for k in ("vx", "vy", "omega", "X", "Y", "psi")])
-        a0, u1, u2 = tr["alpha0"][i], tr["u1"][i], tr["u2"][i]
-        sol = solve_ivp(lambda t, x, a0=a0, u1=u1, u2=u2: spec_rhs(x, a0, u1, u2, spec, simplified=False),
-                        (tr["t"][i], tr["t"][i + 1]), x0, method="DOP853", rtol=1e-10, atol=1e-12)
-        worst = max(worst, math.hypot(sol.y[3, -1] - tr["X"][i + 1], sol.y[4, -1] - tr["Y"][i + 1]))
-    assert worst < 5e-4
+    assert track_reintegration_error(read_csv(out / "track.csv"), spec) < 5e-4
 
 
 def test_track_metrics_recomputed_from_track_csv(run_dir) -> None:

@@ -7,11 +7,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
-from fishexp.constraints import InputBox
+from fishexp import build
 from fishexp.ergodic import ErgodicBasis, GaussianPDF
-from fishexp.model import FishModel
 from fishexp.planning import (
     DirectOptions,
     PlanningError,
@@ -23,6 +21,7 @@ from fishexp.planning import (
 )
 from fishexp.planning.dynamics import horizon
 from fishexp.planning.problem import objective_parts
+from tests.helpers import fish, plan_reintegration_error, spec_of, u_box
 
 SIZE = (6.0, 2.0)
 
@@ -37,7 +36,7 @@ def paper_like(
     phi = GaussianPDF(mean, ((0.15, 0.0), (0.0, 0.09))).coefficients(basis)
     z0 = np.array([0.3, 0.0, 0.0, *start, 0.005, 0.0])
     args: dict[str, object] = dict(
-        model=FishModel(preset="paper_literal"), inputs="u", box=InputBox.u(), basis=basis,
+        model=fish("paper_literal"), inputs="u", box=u_box(), basis=basis,
         phi=phi, z0=z0, horizon=2.5, dt=0.1, substeps=8, ergodic_weight=20.0,
         control_weight=0.01 * np.eye(2), barrier_weight=1000.0, domain_barrier=True,
     )
@@ -55,17 +54,11 @@ def direct(max_iterations: int = 300) -> DirectOptions:
 
 
 def reintegration_error(problem: PlanProblem, result: PlanSolution) -> float:
-    """Largest position gap between z_{i+1} and an accurate re-integration from z_i with w_i."""
-
-    def f(_t: float, z: np.ndarray, w: np.ndarray) -> np.ndarray:
-        return problem.model.augmented_rhs(z, w, problem.inputs)
-
-    err = 0.0
-    for i in range(problem.n_intervals):
-        sol = solve_ivp(f, (0.0, problem.dt), result.z[i], args=(result.w[i],), method="DOP853",
-                        rtol=1e-10, atol=1e-12)
-        err = max(err, float(np.hypot(*(sol.y[3:5, -1] - result.z[i + 1, 3:5]))))
-    return err
+    """Largest position gap between the plan's samples and an accurate re-integration (SPEC §1
+    re-written apart from the production model)."""
+    cols = build.plan_columns(result.t, result.z, result.w, problem.inputs)
+    return plan_reintegration_error(cols, spec_of(model={"preset": "paper_literal"},
+                                                  plan={"inputs": problem.inputs}))
 
 
 @pytest.mark.parametrize("descent", ["newton", "riccati"])

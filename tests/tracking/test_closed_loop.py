@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
+from fishexp.build import SOLVER_COLUMNS, TRACK_COLUMNS, solver_columns, track_columns
 from fishexp.constraints import InputBox
 from fishexp.jitcache import compiled_library, hash_key
-from fishexp.model import FishModel, alpha_to_u, rk4_step
-from fishexp.tracker import (
+from fishexp.model import alpha_to_u, rk4_step
+from fishexp.tracking import (
     NMPC,
-    SOLVER_COLUMNS,
-    TRACK_COLUMNS,
+    ClosedLoopSolution,
+    ControlProblem,
+    NmpcOptions,
     Reference,
+    Scenario,
     TrackingError,
-    TrackProblem,
     simulate_closed_loop,
     track_metrics,
 )
+from fishexp.tracking.stability import stable_substeps
+from tests.helpers import alpha_box, fish, max_plant_reintegration_error, u_box
 
 
 # ---------------------------------------------------------------------------- scenarios
@@ -41,62 +45,91 @@ def open_loop_reference(model, inputs, pfun, duration, dt, x0) -> Reference:
                      vx0=xs[0, 0], vy0=xs[0, 1], omega0=xs[0, 2])
 
 
-def physical(solver: str = "ipopt", duration: float = 40.0, **kw) -> tuple[TrackProblem, Reference]:
+@dataclass(frozen=True)
+class Case:
+    """A control problem, its solver options and a scenario, with a reference to track."""
+
+    problem: ControlProblem
+    options: NmpcOptions
+    scenario: Scenario
+    ref: Reference
+
+    def with_(self, **kw: Any) -> Case:
+        """A copy with fields of the problem, options or scenario changed, by name."""
+        parts = {"problem": {}, "options": {}, "scenario": {}}
+        for key, value in kw.items():
+            owner = next((n for n in parts if key in {f.name for f in fields(getattr(self, n))}), None)
+            if owner is None:
+                raise KeyError(key)
+            parts[owner][key] = value
+        return Case(replace(self.problem, **parts["problem"]), replace(self.options, **parts["options"]),
+                    replace(self.scenario, **parts["scenario"]), self.ref)
+
+    @property
+    def steps_per_sample(self) -> int:
+        return self.scenario.steps_per_sample(self.problem.sample_time)
+
+    def nmpc(self, warm_start: bool = True) -> NMPC:
+        return NMPC(self.problem, self.options, warm_start)
+
+    def run(self, seed: int = 0, **kw: Any) -> ClosedLoopSolution:
+        return simulate_closed_loop(self.problem, self.options, self.scenario, self.ref,
+                                    np.random.default_rng(seed), **kw)
+
+    def metrics(self, res: ClosedLoopSolution) -> dict[str, Any]:
+        return track_metrics(self.problem, res)
+
+
+def _case(ctrl, inputs, box, ref, sample_time, horizon_steps, substeps, solver, duration, offset, kw):
+    problem = ControlProblem(controller=ctrl, inputs=inputs, box=box, sample_time=sample_time,
+                             horizon_steps=horizon_steps, control_horizon_steps=horizon_steps,
+                             substeps=substeps, Q=0.9, R=0.001)
+    options = NmpcOptions(solver=solver, jit=False, tol=1e-6, rti_iterations=1, rti_regularization=0.0)
+    scenario = Scenario(plant=ctrl.plant(), sim_dt=sample_time / 20, duration=duration,
+                        initial_offset=offset, current=(0.0, 0.0), noise_std=(0.0,) * 6,
+                        max_consecutive_failures=5)
+    return Case(problem, options, scenario, ref).with_(**kw)
+
+
+def physical(solver: str = "ipopt", duration: float = 40.0, **kw) -> Case:
     """Corrected preset, alpha inputs, delta = 1 s, a slowly weaving path (short horizon)."""
-    ctrl = FishModel(preset="corrected", simplified=True)
+    ctrl = fish("corrected")
 
     def pf(t):
         return np.array([math.radians(15) * math.sin(2 * math.pi * t / 40), math.radians(25)])
 
     ref = open_loop_reference(ctrl, "alpha", pf, duration + 10, 0.5, [0.05, 0, 0, 0.5, 0.5, 0])
-    args = dict(
-        controller=ctrl, plant=ctrl.plant(), inputs="alpha", box=InputBox.alpha(),
-        sample_time=1.0, horizon_steps=8, substeps=2, Q=0.9, R=0.001, solver=solver,
-        duration=duration, initial_offset=(0.05, -0.05, 0.2),
-    )
-    args.update(kw)
-    return TrackProblem(**args), ref
+    return _case(ctrl, "alpha", alpha_box(), ref, 1.0, 8, 2, solver, duration, (0.05, -0.05, 0.2), kw)
 
 
-def paper(solver: str = "ipopt", duration: float = 2.0, **kw) -> tuple[TrackProblem, Reference]:
+def paper(solver: str = "ipopt", duration: float = 2.0, **kw) -> Case:
     """Paper-literal preset, u inputs with the paper's boxes, delta = 0.1 s, ~0.7 m/s."""
-    ctrl = FishModel(preset="paper_literal", simplified=True)
+    ctrl = fish("paper_literal")
 
     def pf(t):
         return np.array([0.004 + 0.002 * math.sin(2 * math.pi * t / 5),
                          0.0004 * math.sin(2 * math.pi * t / 2.5)])
 
     ref = open_loop_reference(ctrl, "u", pf, duration + 1.0, 0.01, [0.7, 0, 0, 1.0, 1.0, 0])
-    args = dict(
-        controller=ctrl, plant=ctrl.plant(), inputs="u", box=InputBox.u(), sample_time=0.1,
-        horizon_steps=10, substeps=4, Q=0.9, R=0.001, solver=solver, duration=duration,
-        initial_offset=(0.02, -0.02, 0.1),
-    )
-    args.update(kw)
-    return TrackProblem(**args), ref
-
-
-def run(problem, ref, seed=0, **kw):
-    return simulate_closed_loop(problem, ref, np.random.default_rng(seed), **kw)
+    return _case(ctrl, "u", u_box(), ref, 0.1, 10, 4, solver, duration, (0.02, -0.02, 0.1), kw)
 
 
 # ---------------------------------------------------------------------------- problem / reference
-def test_problem_defaults_and_validation():
-    pr, _ = physical()
-    assert pr.control_horizon_steps == pr.horizon_steps
-    assert pr.sim_dt == pytest.approx(pr.sample_time / 20)
-    assert pr.steps_per_sample == 20
-    assert np.allclose(pr.Q, 0.9 * np.eye(3)) and np.allclose(pr.R, 0.001 * np.eye(2))
-    assert len(pr.noise_std) == 6
-    hash(pr)  # frozen and hashable: the solver cache keys on it
+def test_problem_invariants():
+    case = physical()
+    assert np.allclose(case.problem.Q, 0.9 * np.eye(3)) and np.allclose(case.problem.R, 0.001 * np.eye(2))
+    assert case.steps_per_sample == 20
+    hash(case.problem), hash(case.options), hash(case.scenario)  # the solver cache keys on them
     with pytest.raises(ValueError, match="integer multiple"):
-        replace(pr, sim_dt=0.3)
+        case.with_(sim_dt=0.3).steps_per_sample  # noqa: B018
     with pytest.raises(ValueError, match="control_horizon"):
-        replace(pr, control_horizon_steps=pr.horizon_steps + 1)
+        case.with_(control_horizon_steps=case.problem.horizon_steps + 1)
     with pytest.raises(ValueError, match="box"):
-        replace(pr, box=InputBox.u())
+        case.with_(box=u_box())
     with pytest.raises(ValueError, match="solver"):
-        replace(pr, solver="snopt")
+        case.with_(solver="snopt")
+    with pytest.raises(ValueError, match="6 entries"):
+        case.with_(noise_std=(0.0,) * 5)
 
 
 def test_reference_interpolates_unwraps_and_holds():
@@ -115,46 +148,47 @@ def test_reference_interpolates_unwraps_and_holds():
 def test_box_and_rate_limits_hold_on_applied_inputs(which):
     if which == "physical":
         # A large offset and a narrow box/rate make both limits active.
-        box = InputBox.alpha(alpha0_deg=(-20, 20), alpha_a_deg=(1.2, 30), rate=0.1)
-        pr, ref = physical(box=box, initial_offset=(0.15, -0.15, 0.8), duration=25.0)
+        box = InputBox.alpha((-20, 20), (1.2, 30), 0.1)
+        case = physical(box=box, initial_offset=(0.15, -0.15, 0.8), duration=25.0)
     else:
-        pr, ref = paper(initial_offset=(0.1, -0.1, 0.5), duration=1.5)
-        box = pr.box
-    res = run(pr, ref)
-    m = track_metrics(pr, res)
+        case = paper(initial_offset=(0.1, -0.1, 0.5), duration=1.5)
+        box = case.problem.box
+    res = case.run()
+    m = case.metrics(res)
     assert m["max_input_violation"] <= 1e-12
     assert m["max_rate_violation"] <= 1e-12
-    held = res.p[:: pr.steps_per_sample]
-    steps = np.diff(np.vstack([ref.p0, held]), axis=0)  # the first vs the input before the run
-    assert np.all(steps >= box.rate_lo * pr.sample_time - 1e-12)
-    assert np.all(steps <= box.rate_hi * pr.sample_time + 1e-12)
+    delta = case.problem.sample_time
+    held = res.p[:: case.steps_per_sample]
+    steps = np.diff(np.vstack([case.ref.p0, held]), axis=0)  # the first vs the input before the run
+    assert np.all(steps >= box.rate_lo * delta - 1e-12)
+    assert np.all(steps <= box.rate_hi * delta + 1e-12)
     # the limits are really active somewhere (otherwise this test proves nothing)
-    rate_active = np.isclose(steps, box.rate_lo * pr.sample_time, rtol=1e-6) | np.isclose(
-        steps, box.rate_hi * pr.sample_time, rtol=1e-6)
+    rate_active = np.isclose(steps, box.rate_lo * delta, rtol=1e-6) | np.isclose(
+        steps, box.rate_hi * delta, rtol=1e-6)
     box_active = np.isclose(held, box.lo, rtol=1e-6) | np.isclose(held, box.hi, rtol=1e-6)
     assert rate_active.any() or box_active.any()
     # inputs are held between control updates (zero-order hold) and both forms are written
-    blocks = res.p[:-1].reshape(-1, pr.steps_per_sample, 2)
+    blocks = res.p[:-1].reshape(-1, case.steps_per_sample, 2)
     assert np.all(blocks == blocks[:, :1])
     u1, u2 = alpha_to_u(res.alpha0, res.alpha_a)
     assert np.allclose(u1, res.u1, atol=1e-12) and np.allclose(u2, res.u2, atol=1e-12)
 
 
 def test_control_horizon_holds_inputs_beyond_nc():
-    pr, ref = physical(horizon_steps=8, control_horizon_steps=3)
-    nmpc = NMPC(pr)
+    case = physical(horizon_steps=8, control_horizon_steps=3)
+    nmpc, ref = case.nmpc(), case.ref
     x0 = ref.initial_state()
     x0[3:6] += (0.1, -0.1, 0.3)
-    out = nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, 9) * pr.sample_time))
+    out = nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, 9) * case.problem.sample_time))
     assert out.success
     assert np.allclose(out.plan[3:], out.plan[2], atol=1e-9)
     assert not np.allclose(out.plan[0], out.plan[2], atol=1e-6)  # free before Nc
 
 
 def test_warm_start_reduces_iterations():
-    pr, ref = physical(duration=20.0)
-    warm = run(pr, ref, controller=NMPC(pr, warm_start=True))
-    cold = run(pr, ref, controller=NMPC(pr, warm_start=False))
+    case = physical(duration=20.0)
+    warm = case.run(controller=case.nmpc(warm_start=True))
+    cold = case.run(controller=case.nmpc(warm_start=False))
     it_warm = sum(r["iterations"] for r in warm.solver_log[1:])
     it_cold = sum(r["iterations"] for r in cold.solver_log[1:])
     assert it_warm < 0.8 * it_cold
@@ -180,33 +214,33 @@ def _failing(nmpc: NMPC, monkeypatch, fail_at: set[int], mode: str = "raise"):
 
 @pytest.mark.parametrize("mode", ["raise", "status"])
 def test_forced_failures_are_recorded_and_bridged(monkeypatch, mode):
-    pr, ref = physical(duration=15.0)
-    nominal = run(pr, ref)
-    nmpc = NMPC(pr)
+    case = physical(duration=15.0)
+    nominal = case.run()
+    nmpc = case.nmpc()
     _failing(nmpc, monkeypatch, {4, 5, 9}, mode)
-    res = run(pr, ref, controller=nmpc)
-    m = track_metrics(pr, res)
+    res = case.run(controller=nmpc)
+    m = case.metrics(res)
     assert m["solver_failures"] == 3
     assert [r["success"] for r in res.solver_log].count(False) == 3
-    assert res.t[-1] == pytest.approx(pr.duration)
+    assert res.t[-1] == pytest.approx(case.scenario.duration)
     # up to the first failure the runs coincide; at a failure the previous plan is applied shifted
-    k = pr.steps_per_sample
+    k = case.steps_per_sample
     assert np.array_equal(res.p[: 4 * k], nominal.p[: 4 * k])
     assert m["max_rate_violation"] <= 1e-12 and m["max_input_violation"] <= 1e-12
-    assert m["rmse_position"] < 2 * track_metrics(pr, nominal)["rmse_position"]
+    assert m["rmse_position"] < 2 * case.metrics(nominal)["rmse_position"]
 
 
 def test_too_many_consecutive_failures_raise(monkeypatch):
-    pr, ref = physical(duration=15.0, max_consecutive_failures=2)
-    nmpc = NMPC(pr)
+    case = physical(duration=15.0, max_consecutive_failures=2)
+    nmpc = case.nmpc()
     _failing(nmpc, monkeypatch, set(range(3, 100)))
     with pytest.raises(TrackingError, match="3 times in a row"):
-        run(pr, ref, controller=nmpc)
+        case.run(controller=nmpc)
 
 
 def test_nan_solution_counts_as_failure(monkeypatch):
-    pr, ref = physical(duration=6.0)
-    nmpc = NMPC(pr)
+    case = physical(duration=6.0)
+    nmpc = case.nmpc()
     real = nmpc.backend.solve
 
     def solve(*args, **kwargs):
@@ -215,16 +249,16 @@ def test_nan_solution_counts_as_failure(monkeypatch):
 
     monkeypatch.setattr(nmpc.backend, "solve", solve)
     with pytest.raises(TrackingError):
-        run(pr, ref, controller=nmpc)
+        case.run(controller=nmpc)
 
 
 # ---------------------------------------------------------------------------- closed-loop quality
 def test_mismatch_is_worse_but_bounded():
-    pr, ref = physical(duration=40.0)
-    mism = pr.controller.plant()
+    case = physical(duration=40.0)
+    mism = case.problem.controller.plant()
     mism = replace(mism, params=mism.params.scaled({"C_D": 1.3, "K_D": 0.8}), k_force=0.85)
-    nominal = track_metrics(pr, run(pr, ref))
-    worse = track_metrics(replace(pr, plant=mism), run(replace(pr, plant=mism), ref))
+    nominal = case.metrics(case.run())
+    worse = case.metrics(case.with_(plant=mism).run())
     assert nominal["rmse_position_late"] < 0.03  # the physical issue target
     assert worse["rmse_position"] > nominal["rmse_position"]
     assert worse["rmse_position_late"] < 0.06
@@ -234,16 +268,16 @@ def test_mismatch_is_worse_but_bounded():
 def test_current_pushes_the_plant_but_tracking_stays_bounded():
     # The controller has no disturbance model (no integral action): a current leaves a
     # steady offset, but the loop stays stable.
-    pr, ref = physical(duration=30.0, current=(0.005, 0.0))
-    nominal = track_metrics(pr, run(replace(pr, current=(0.0, 0.0)), ref))
-    m = track_metrics(pr, run(pr, ref))
+    case = physical(duration=30.0, current=(0.005, 0.0))
+    nominal = case.metrics(case.with_(current=(0.0, 0.0)).run())
+    m = case.metrics(case.run())
     assert m["rmse_position_late"] > nominal["rmse_position_late"]
     assert m["rmse_position_late"] < 0.1 and m["solver_failures"] == 0
 
 
 def test_noise_is_seeded_and_only_on_measurements():
-    pr, ref = physical(duration=10.0, noise_std=(1e-3, 1e-3, 1e-2, 5e-3, 5e-3, 2e-2))
-    a, b, c = run(pr, ref, seed=1), run(pr, ref, seed=1), run(pr, ref, seed=2)
+    case = physical(duration=10.0, noise_std=(1e-3, 1e-3, 1e-2, 5e-3, 5e-3, 2e-2))
+    a, b, c = case.run(seed=1), case.run(seed=1), case.run(seed=2)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.p, b.p)
     assert not np.array_equal(a.x, c.x)
     # the written states are the plant's, not the noisy measurements: they stay smooth
@@ -252,26 +286,16 @@ def test_noise_is_seeded_and_only_on_measurements():
 
 @pytest.mark.parametrize("which", ["physical", "paper"])
 def test_track_is_a_true_plant_trajectory(which):
-    pr, ref = physical(duration=12.0) if which == "physical" else paper(duration=1.0)
-    res = run(pr, ref)
-    c = res.to_columns()
-    x = np.stack([c[k] for k in ("vx", "vy", "omega", "X", "Y", "psi")], axis=1)
-    plant = FishModel(preset=pr.plant.preset, simplified=False)
-    worst = 0.0
-    for i in range(0, len(c["t"]) - 1, 3):
-        a0, aa = c["alpha0"][i], c["alpha_a"][i]
-        sol = solve_ivp(lambda _t, y, a0=a0, aa=aa: plant.rhs(y, a0, aa),
-                        (c["t"][i], c["t"][i + 1]), x[i], rtol=1e-10, atol=1e-12)
-        worst = max(worst, float(np.hypot(*(sol.y[3:5, -1] - x[i + 1, 3:5]))))
-    assert worst < 5e-4
+    case = physical(duration=12.0) if which == "physical" else paper(duration=1.0)
+    cols = track_columns(case.run())
+    assert max_plant_reintegration_error(cols, case.scenario.plant.preset, stride=3) < 5e-4
 
 
 def test_three_solvers_agree():
     rmse = {}
     for solver in ("ipopt", "fatrop", "rti"):
-        pr, ref = physical(solver=solver, duration=30.0)
-        res = run(pr, ref)
-        m = track_metrics(pr, res)
+        case = physical(solver=solver, duration=30.0)
+        m = case.metrics(case.run())
         assert m["solver_failures"] == 0, solver
         rmse[solver] = m["rmse_position"]
     assert rmse["fatrop"] == pytest.approx(rmse["ipopt"], rel=0.02)
@@ -279,27 +303,27 @@ def test_three_solvers_agree():
 
 
 def test_paper_scenario_tracks_with_u_inputs():
-    pr, ref = paper(solver="rti", duration=2.0)
-    m = track_metrics(pr, run(pr, ref))
+    case = paper(solver="rti", duration=2.0)
+    m = case.metrics(case.run())
     assert m["solver_failures"] == 0
     assert m["rmse_position_late"] < 0.03
 
 
 # ---------------------------------------------------------------------------- outputs
 def test_columns_and_metrics_are_consistent():
-    pr, ref = physical(duration=8.0)
+    case = physical(duration=8.0)
     calls = []
-    res = run(pr, ref, progress=lambda k, n: calls.append((k, n)))
+    res = case.run(progress=lambda k, n: calls.append((k, n)))
     assert calls[-1] == (8, 8)
-    cols = res.to_columns()
+    cols = track_columns(res)
     assert tuple(cols) == TRACK_COLUMNS
     n = len(cols["t"])
-    assert n == round(pr.duration / pr.sim_dt) + 1
+    assert n == round(case.scenario.duration / case.scenario.sim_dt) + 1
     assert all(len(v) == n for v in cols.values())
     assert np.allclose(cols["e_X"], cols["X"] - cols["X_ref"])
-    sc = res.solver_columns()
+    sc = solver_columns(res)
     assert tuple(sc) == SOLVER_COLUMNS and len(sc["step"]) == 8
-    m = track_metrics(pr, res)
+    m = case.metrics(res)
     rmse = math.sqrt(np.mean(cols["e_X"] ** 2 + cols["e_Y"] ** 2))
     assert m["rmse_position"] == pytest.approx(rmse, rel=1e-12)
     expected = {
@@ -314,10 +338,10 @@ def test_columns_and_metrics_are_consistent():
 
     class Basis:
         def metric(self, X, Y, phi, dt):
-            assert len(X) == n and dt == pytest.approx(pr.sim_dt)
+            assert len(X) == n and dt == pytest.approx(case.scenario.sim_dt)
             return 0.125
 
-    assert track_metrics(pr, res, Basis(), phi=object())["ergodic_metric"] == 0.125
+    assert track_metrics(case.problem, res, Basis(), phi=object())["ergodic_metric"] == 0.125
 
 
 def test_jit_cache_loads_existing_library_without_compiling(tmp_path: Path):
@@ -334,11 +358,10 @@ def test_jit_cache_loads_existing_library_without_compiling(tmp_path: Path):
 
 
 # ---------------------------------------------------------------------------- robustness
-def test_substeps_default_keeps_rk4_stable_at_top_speed():
-    pr, _ = paper(substeps=None)
-    assert pr.substeps >= 19  # the paper's u box allows ~9 m/s, the fast mode is ~ -49 V 1/s
-    pr, _ = physical(substeps=None)
-    assert 2 <= pr.substeps <= 4
+def test_stable_substeps_keep_rk4_stable_at_top_speed():
+    # the paper's u box allows ~9 m/s, the fast mode is ~ -49 V 1/s
+    assert stable_substeps(fish("paper_literal"), u_box(), 0.1) >= 19
+    assert 1 <= stable_substeps(fish("corrected"), alpha_box(), 1.0) <= 4
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "fatrop", "rti"])
@@ -346,23 +369,25 @@ def test_fast_reference_with_too_few_substeps_degrades_but_never_breaks(solver):
     # ~3 m/s under paper_literal with 4 substeps at 0.1 s: RK4 is unstable above ~2 m/s. The
     # state bounds keep the iterates where the prediction is finite (this used to hang fatrop
     # and make ipopt fail with Invalid_Number_Detected).
-    ctrl = FishModel(preset="paper_literal", simplified=True)
+    ctrl = fish("paper_literal")
 
     def pf(t):
         return np.array([min(0.002 + 0.05 * t, 0.08), 0.0004 * math.sin(2 * math.pi * t)])
 
     ref = open_loop_reference(ctrl, "u", pf, 2.5, 0.005, [0.5, 0, 0, 2.5, 0.8, 0.3])
-    pr, _ = paper(solver=solver, duration=2.0, horizon_steps=5, substeps=4)
-    res = run(pr, ref)
-    m = track_metrics(pr, res)
+    case = replace(paper(solver=solver, duration=2.0, horizon_steps=5, control_horizon_steps=5,
+                         substeps=4), ref=ref)
+    res = case.run()
+    m = case.metrics(res)
     assert np.all(np.isfinite(res.x))
     assert m["solver_failures"] <= 2
     assert m["max_input_violation"] <= 1e-12 and m["max_rate_violation"] <= 1e-12
 
 
 def test_diverged_guess_never_reaches_the_solver(monkeypatch):
-    pr, ref = physical(duration=3.0)
-    nmpc = NMPC(pr)
+    case = physical(duration=3.0)
+    pr, ref = case.problem, case.ref
+    nmpc = case.nmpc()
     seen = []
     real = nmpc.backend.solve
 
@@ -382,36 +407,37 @@ def test_diverged_guess_never_reaches_the_solver(monkeypatch):
 
 
 # ---------------------------------------------------------------------------- Gauss-Newton SQP
-def _first_step(problem, ref):
-    nmpc = NMPC(problem)
+def _first_step(case: Case):
+    nmpc, ref = case.nmpc(), case.ref
     x0 = ref.initial_state()
-    x0[3:6] += np.asarray(problem.initial_offset)
-    return nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, problem.horizon_steps + 1.0)))
+    x0[3:6] += np.asarray(case.scenario.initial_offset)
+    return nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, case.problem.horizon_steps + 1.0)))
 
 
-def test_sqp_options_validation_and_keys():
-    pr, _ = physical(solver="rti")
-    assert pr.rti_iterations == 1 and pr.rti_regularization == 0.0  # default: pure RTI
-    for name, bad in (("rti_iterations", 0), ("rti_regularization", -1.0),
-                      ("rti_regularization", math.inf), ("rti_step_tol", 0.0), ("tol", 0.0)):
-        with pytest.raises(ValueError, match=name):
-            replace(pr, **{name: bad})
-    # The regularisation is compiled into the QP data (JIT cache key); it is irrelevant to ipopt.
-    assert replace(pr, rti_regularization=0.2).formulation_key() != pr.formulation_key()
-    ip, _ = physical(solver="ipopt")
-    assert replace(ip, rti_regularization=0.2).formulation_key() == ip.formulation_key()
-    assert replace(pr, rti_iterations=3).formulation_key() == pr.formulation_key()
+def test_jit_key_follows_what_the_generated_code_depends_on():
+    from fishexp.tracking.backends import jit_key
+
+    rti = physical(solver="rti")
+    key = jit_key(rti.problem, rti.options)
+    # The regularisation is compiled into the QP data; it is irrelevant to ipopt; iteration counts
+    # and tolerances are run-time settings; the weights are part of the problem.
+    assert jit_key(rti.problem, replace(rti.options, rti_regularization=0.2)) != key
+    ip = physical(solver="ipopt")
+    assert jit_key(ip.problem, replace(ip.options, rti_regularization=0.2)) == jit_key(ip.problem, ip.options)
+    assert jit_key(rti.problem, replace(rti.options, rti_iterations=3, tol=1e-3)) == key
+    assert jit_key(replace(rti.problem, Q=1.0), rti.options) != key
+    assert jit_key(rti.problem, replace(rti.options, solver="fatrop")) != key
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.01])
 def test_gauss_newton_iterations_converge_to_the_ipopt_solution(rho):
     """Iterated (and Levenberg-Marquardt damped) Gauss-Newton QPs have the NLP's KKT point as
     their fixed point: the same first input and cost as ipopt on the same OCP."""
-    pr, ref = physical(solver="ipopt", tol=1e-10)
-    ip = _first_step(pr, ref)
-    sqp = _first_step(replace(pr, solver="rti", rti_initial_iterations=1, rti_iterations=200,
-                              rti_step_tol=1e-9, rti_regularization=rho), ref)
-    one = _first_step(replace(pr, solver="rti", rti_initial_iterations=1), ref)
+    case = physical(solver="ipopt", tol=1e-10)
+    ip = _first_step(case)
+    sqp = _first_step(case.with_(solver="rti", rti_initial_iterations=1, rti_iterations=200,
+                                 rti_step_tol=1e-9, rti_regularization=rho))
+    one = _first_step(case.with_(solver="rti", rti_initial_iterations=1))
     assert ip.success and sqp.success and one.success
     if rho == 0.0:
         assert 1 < sqp.iterations < 200  # stopped by the step test (damped steps converge slower)
@@ -421,11 +447,11 @@ def test_gauss_newton_iterations_converge_to_the_ipopt_solution(rho):
 
 
 def test_rti_iterations_per_step_in_closed_loop():
-    pr, ref = physical(solver="rti", duration=10.0, rti_iterations=3, rti_regularization=0.2)
-    res = run(pr, ref)
+    case = physical(solver="rti", duration=10.0, rti_iterations=3, rti_regularization=0.2)
+    res = case.run()
     iters = [row["iterations"] for row in res.solver_log]
     assert res.n_failures == 0
     assert max(iters[1:]) <= 3 and min(iters[1:]) >= 1
-    m = track_metrics(pr, res)
+    m = case.metrics(res)
     assert m["max_rate_violation"] <= 1e-9 and m["max_input_violation"] <= 1e-9
     assert m["rmse_position"] < 0.06

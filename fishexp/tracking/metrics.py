@@ -1,0 +1,73 @@
+"""SPEC §7 ``track.*`` metrics of a closed-loop run."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fishexp.tracking.closed_loop import ClosedLoopSolution
+from fishexp.tracking.problem import ControlProblem
+
+#: Position error threshold of ``settle_time`` (m): 2 cm, a third of a body length of the
+#: physical fish (L = 8 cm tail, ~0.2 m body) and well above the noise-free steady error.
+SETTLE_THRESHOLD_M = 0.02
+
+
+def _rates(result: ClosedLoopSolution) -> np.ndarray:
+    """Input changes between consecutive control periods divided by ``delta``."""
+    step = max(1, round(result.sample_time / (result.t[1] - result.t[0]))) if result.t.size > 1 else 1
+    held = result.p[:-1:step]
+    return np.diff(held, axis=0) / result.sample_time
+
+
+def track_metrics(
+    problem: ControlProblem, result: ClosedLoopSolution, basis: Any = None, phi: Any = None
+) -> dict[str, Any]:
+    """SPEC §7 ``track.*`` metrics of a closed-loop run.
+
+    ``settle_time``: the first time after which the position error stays below
+    :data:`SETTLE_THRESHOLD_M` until the end (``0.0`` if always below, ``None`` if never).
+    ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) is given, with ``phi``
+    the PDF coefficients ``phi_k`` it expects; otherwise it is ``None``.
+    Violations and effort are measured on the applied (written) inputs.
+    """
+    t = result.t
+    e = result.err
+    pos = np.hypot(e[:, 0], e[:, 1])
+    late = t >= t[-1] / 2
+    above = np.nonzero(pos >= SETTLE_THRESHOLD_M)[0]
+    if above.size == 0:
+        settle: float | None = 0.0
+    elif above[-1] == t.size - 1:
+        settle = None
+    else:
+        settle = float(t[above[-1] + 1])
+    times = np.array([r["solve_time_s"] for r in result.solver_log], dtype=float)
+    rates = _rates(result)
+    u = np.stack([result.u1, result.u2], axis=1)
+    Rm = np.asarray(problem.R)
+    stage = np.einsum("ij,jk,ik->i", u, Rm, u)
+    dt = np.diff(t)
+    effort = float(np.sum(stage[:-1] * dt))  # rows are held over [t_i, t_{i+1})
+    metrics: dict[str, Any] = {
+        "rmse_position": float(np.sqrt(np.mean(pos**2))),
+        "rmse_position_late": float(np.sqrt(np.mean(pos[late] ** 2))),
+        "rmse_heading": float(np.sqrt(np.mean(e[:, 2] ** 2))),
+        "final_position_error": float(pos[-1]),
+        "max_position_error": float(pos.max()),
+        "settle_time": settle,
+        "solve_time_median_s": float(np.median(times)) if times.size else None,
+        "solve_time_p95_s": float(np.percentile(times, 95)) if times.size else None,
+        "solve_time_max_s": float(times.max()) if times.size else None,
+        "solver_failures": int(result.n_failures),
+        "max_input_violation": problem.box.box_violation(result.p),
+        "max_rate_violation": problem.box.rate_violation(rates) if rates.size else 0.0,
+        "control_effort": effort,
+        "ergodic_metric": None,
+    }
+    if basis is not None:
+        if phi is None:
+            raise ValueError("track_metrics: the ergodic metric needs phi (the PDF coefficients)")
+        metrics["ergodic_metric"] = float(basis.metric(result.x[:, 3], result.x[:, 4], phi, dt[0]))
+    return metrics

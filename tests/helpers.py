@@ -1,0 +1,126 @@
+"""Helpers shared by the tests: domain objects built from the spec's defaults (their one home),
+and independent re-derivations of what fishexp writes. The model here is re-written from SPEC §1
+and §5, apart from the production code, and integrated with an accurate ODE solver."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fishexp import build
+from fishexp.config import ExperimentSpec
+from fishexp.constraints import InputBox
+from fishexp.model import FishModel
+
+Columns = Mapping[str, np.ndarray]
+
+
+def spec_of(**sections: Any) -> ExperimentSpec:
+    """A validated spec: the defaults with some sections given, e.g. ``model={"preset": ...}``."""
+    return ExperimentSpec.model_validate(sections)
+
+
+def fish(preset: str = "corrected", simplified: bool = True) -> FishModel:
+    """The model of a preset with the spec's default parameters."""
+    model = build.fish_model(spec_of(model={"preset": preset}))
+    return model if simplified else model.plant()
+
+
+def alpha_box() -> InputBox:
+    return spec_of().constraints.box("alpha")
+
+
+def u_box() -> InputBox:
+    return spec_of().constraints.box("u")
+
+
+# ----------------------------------------------------------------------------- SPEC §1 again
+def eq23(alpha0: Any, alpha_a: Any) -> tuple[Any, Any]:
+    s = alpha_a**2
+    return s * (3 - 1.5 * alpha0**2 - 0.375 * s), s * alpha0
+
+
+def spec_rhs(x: np.ndarray, alpha0: float, u1: float, u2: float, spec: ExperimentSpec,
+             simplified: bool) -> np.ndarray:
+    """SPEC §1 for the planner/controller (``simplified``) or the plant of SPEC §5 (affine
+    ``K_moment``, the track's mismatch and current)."""
+    par = spec.model.params.model_dump()
+    kf, km = spec.model.k_force, spec.model.k_moment
+    k0, k1 = km.offset, km.slope_per_deg
+    cx = cy = 0.0
+    if not simplified:
+        mm = spec.track.mismatch
+        par = {k: v * mm.params.get(k, 1.0) for k, v in par.items()}
+        kf, k0, k1 = kf * mm.k_force, k0 * mm.k_moment, k1 * mm.k_moment
+        cx, cy = spec.track.current
+    m = math.pi / 4 * par["rho"] * par["d"] ** 2
+    m1, m2, J3 = par["m_b"] - par["m_ax"], par["m_b"] - par["m_ay"], par["J_bz"] - par["J_az"]
+    L, c = par["L"], par["c"]
+    c1, c2 = par["rho"] * par["S"] * par["C_D"] / 2, par["rho"] * par["S"] * par["C_L"] / 2
+    c4 = par["K_D"] / J3
+    if spec.model.preset == "paper_literal":
+        G, b1, b2, b3 = 1.0, m / (12 * m1 * L**2), m / (4 * m2 * L**2), m * c / (4 * J3 * L**2)
+    else:
+        G, b1, b2, b3 = 1 / J3, m * L**2 / (12 * m1), m * L**2 / (4 * m2), m * L**2 * c / (4 * J3)
+    Km = km.simplified if simplified else k0 + k1 * math.degrees(math.sqrt(alpha0**2 + 1e-8))
+    vx, vy, om, _, _, psi = x
+    V = math.sqrt(vx**2 + vy**2 + spec.model.eps_v**2)
+    beta = math.atan2(vy, vx) if abs(vx) + abs(vy) > 0 else 0.0
+    w2 = spec.model.tail_frequency**2
+    return np.array([
+        m2 / m1 * vy * om - c1 / m1 * vx * V + c2 / m1 * vy * V * beta + kf * b1 * w2 * u1,
+        -m1 / m2 * vx * om - c1 / m2 * vy * V - c2 / m2 * vx * V * beta + kf * b2 * w2 * u2,
+        G * (m1 - m2) * vx * vy - c4 * om * math.sqrt(om**2 + spec.model.eps_w**2) - Km * b3 * w2 * u2,
+        vx * math.cos(psi) - vy * math.sin(psi) + cx,
+        vx * math.sin(psi) + vy * math.cos(psi) + cy,
+        om,
+    ])
+
+
+def plan_reintegration_error(plan: Columns, spec: ExperimentSpec) -> float:
+    """Largest position gap (m) between each row of ``plan.csv`` and an accurate re-integration
+    of the previous row under its rates; the inputs must land on the next row exactly."""
+    inputs = spec.plan.inputs
+    p_cols = ("alpha0", "alpha_a") if inputs == "alpha" else ("u1", "u2")
+    worst = 0.0
+    for i in range(len(plan["t"]) - 1):
+        z0 = np.array([plan[k][i] for k in ("vx", "vy", "omega", "X", "Y", "psi", *p_cols)])
+        w = np.array([plan["w1"][i], plan["w2"][i]])
+
+        def f(_t: float, z: np.ndarray, w: np.ndarray = w) -> np.ndarray:
+            a0 = z[6] if inputs == "alpha" else 0.0
+            u1, u2 = eq23(z[6], z[7]) if inputs == "alpha" else (z[6], z[7])
+            return np.concatenate([spec_rhs(z[:6], a0, u1, u2, spec, simplified=True), w])
+
+        end = solve_ivp(f, (plan["t"][i], plan["t"][i + 1]), z0, method="DOP853", rtol=1e-10,
+                        atol=1e-12).y[:, -1]
+        worst = max(worst, math.hypot(end[3] - plan["X"][i + 1], end[4] - plan["Y"][i + 1]))
+        if not np.allclose(end[6:], [plan[p_cols[0]][i + 1], plan[p_cols[1]][i + 1]], rtol=0, atol=1e-9):
+            return math.inf
+    return worst
+
+
+def track_reintegration_error(track: Columns, spec: ExperimentSpec, rows: int | None = 150) -> float:
+    """Largest position gap (m) between rows of ``track.csv`` and an accurate re-integration of
+    the plant (SPEC §5) from the row before under its applied inputs; ``rows`` spread over the
+    run keep it quick (``None``: every row)."""
+    n = len(track["t"])
+    stride = 1 if rows is None else max(1, (n - 1) // rows)
+    worst = 0.0
+    for i in range(0, n - 1, stride):
+        x0 = np.array([track[k][i] for k in ("vx", "vy", "omega", "X", "Y", "psi")])
+        a0, u1, u2 = track["alpha0"][i], track["u1"][i], track["u2"][i]
+        sol = solve_ivp(lambda _t, x, a0=a0, u1=u1, u2=u2: spec_rhs(x, a0, u1, u2, spec, simplified=False),
+                        (track["t"][i], track["t"][i + 1]), x0, method="DOP853", rtol=1e-10, atol=1e-12)
+        worst = max(worst, math.hypot(sol.y[3, -1] - track["X"][i + 1], sol.y[4, -1] - track["Y"][i + 1]))
+    return worst
+
+
+def max_plant_reintegration_error(track: Columns, preset: str, stride: int = 1) -> float:
+    """:func:`track_reintegration_error` for a plant of ``preset`` with default parameters."""
+    n = len(track["t"])
+    return track_reintegration_error(track, spec_of(model={"preset": preset}), rows=(n - 1) // stride)
