@@ -147,6 +147,7 @@ def _gen_deps(solver: Any, path: Path) -> None:
     import casadi as ca
 
     cg = ca.CodeGenerator(path.name, {"with_header": False})
+    cg.add(solver.oracle())
     for name in solver.get_function():
         cg.add(solver.get_function(name))
     cg.generate(str(path.parent) + os.sep)

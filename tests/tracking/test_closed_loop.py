@@ -455,3 +455,20 @@ def test_rti_iterations_per_step_in_closed_loop():
     m = case.metrics(res)
     assert m["max_rate_violation"] <= 1e-9 and m["max_input_violation"] <= 1e-9
     assert m["rmse_position"] < 0.06
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "rti"])
+def test_jit_compiled_solver_solves_what_the_vm_solves(solver, tmp_path: Path):
+    """The generated C code (a short horizon keeps the compile to seconds) gives the same first
+    step as CasADi's VM, and a second build loads the library from the cache without compiling."""
+    from fishexp.tracking import backends
+
+    case = physical(solver=solver, horizon_steps=2, control_horizon_steps=2, substeps=1)
+    vm = _first_step(case)
+    jit = case.with_(jit=True, cache_dir=tmp_path)
+    compiled = _first_step(jit)
+    assert compiled.success and vm.success
+    np.testing.assert_allclose(compiled.p, vm.p, rtol=1e-7, atol=1e-9)
+    backends._SOLVER_CACHE.clear()
+    again = NMPC(jit.problem, jit.options)
+    assert again.backend.compile_time_s == 0.0
