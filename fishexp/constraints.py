@@ -26,11 +26,9 @@ class InputBox:
 
     @classmethod
     def alpha(
-        cls,
-        alpha0_deg: tuple[float, float] = (-50.0, 50.0),
-        alpha_a_deg: tuple[float, float] = (1.2, 30.0),
-        rate: float = math.pi / 2,
+        cls, alpha0_deg: tuple[float, float], alpha_a_deg: tuple[float, float], rate: float
     ) -> InputBox:
+        """The box of ``(alpha0, alpha_a)`` from degrees, and the rate limit (rad/s)."""
         return cls(
             "alpha",
             (math.radians(alpha0_deg[0]), math.radians(alpha_a_deg[0])),
@@ -42,11 +40,12 @@ class InputBox:
     @classmethod
     def u(
         cls,
-        u1: tuple[float, float] = (0.0013, 0.7038),
-        u2: tuple[float, float] = (-0.0006, 0.0006),
-        du1: tuple[float, float] = (-3.0, 3.4),
-        du2: tuple[float, float] = (-1.1, 1.2),
+        u1: tuple[float, float],
+        u2: tuple[float, float],
+        du1: tuple[float, float],
+        du2: tuple[float, float],
     ) -> InputBox:
+        """The box of ``(u1, u2)`` and of their rates (eqs. 45-46 by default in the spec)."""
         return cls("u", (u1[0], u2[0]), (u1[1], u2[1]), (du1[0], du2[0]), (du1[1], du2[1]))
 
     @property

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Any, Literal
 
@@ -22,29 +22,25 @@ import numpy as np
 Preset = Literal["paper_literal", "corrected"]
 Inputs = Literal["alpha", "u"]
 
-STATE_NAMES: tuple[str, ...] = ("vx", "vy", "omega", "X", "Y", "psi")
-INPUT_NAMES: dict[str, tuple[str, str]] = {"alpha": ("alpha0", "alpha_a"), "u": ("u1", "u2")}
-RATE_NAMES: dict[str, tuple[str, str]] = {"alpha": ("dalpha0", "dalpha_a"), "u": ("du1", "du2")}
-
-
 @dataclass(frozen=True)
 class TableI:
-    """Physical parameters of the fish (paper Table I). Added masses use the hydrodynamic
-    derivative sign convention (negative numbers), SI units."""
+    """Physical parameters of the fish (paper Table I; the values are the spec's defaults,
+    :class:`fishexp.config.ParamsSpec`). Added masses use the hydrodynamic derivative sign
+    convention (negative numbers), SI units."""
 
-    m_b: float = 0.311
-    m_ax: float = -0.0621
-    m_ay: float = -0.2299
-    J_bz: float = 5.0797e-4
-    J_az: float = -1.0413e-4
-    L: float = 0.08
-    d: float = 0.025
-    c: float = 0.07
-    rho: float = 1000.0
-    S: float = 0.0108
-    C_D: float = 0.386
-    C_L: float = 4.50
-    K_D: float = 7.82e-4
+    m_b: float
+    m_ax: float
+    m_ay: float
+    J_bz: float
+    J_az: float
+    L: float
+    d: float
+    c: float
+    rho: float
+    S: float
+    C_D: float
+    C_L: float
+    K_D: float
 
     def scaled(self, factors: dict[str, float]) -> TableI:
         """A copy with some parameters multiplied by factors (model mismatch)."""
@@ -143,27 +139,26 @@ class FishModel:
     ``simplified=True`` is the model of planner and controller (constant ``K_moment``);
     ``simplified=False`` is the plant (``K_moment`` affine in ``|alpha0|`` in degrees, eq. 17).
     Instances are immutable and hashable, so compiled CasADi functions can be cached per model.
+    The parameters are required: their defaults live in the spec (:class:`fishexp.config.ModelSpec`,
+    built by :func:`fishexp.build.fish_model`).
     """
 
-    params: TableI = field(default_factory=TableI)
-    preset: Preset = "corrected"
-    tail_frequency: float = 2.0 * math.pi
-    k_force: float = 1.0
-    k_moment_offset: float = -0.0074
-    k_moment_slope_per_deg: float = 0.008432
-    k_moment_simplified: float = 0.2034
+    params: TableI
+    preset: Preset
+    tail_frequency: float
+    k_force: float
+    k_moment_offset: float
+    k_moment_slope_per_deg: float
+    k_moment_simplified: float
+    eps_v: float
+    eps_w: float
     simplified: bool = True
-    eps_v: float = 1e-3
-    eps_w: float = 1e-3
+    #: Smoothing of |alpha0| in the plant's K_moment (rad); not a spec key.
     eps_alpha0: float = 1e-4
 
     def plant(self) -> FishModel:
         """The non-simplified model of the same preset and parameters."""
         return replace(self, simplified=False)
-
-    def controller(self) -> FishModel:
-        """The simplified model of the same preset and parameters."""
-        return replace(self, simplified=True)
 
     @cached_property
     def constants(self) -> Constants:

@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from fishexp.config import ExperimentSpec, read_yaml, validate_data
+from fishexp.config import ExperimentSpec, format_errors, read_yaml, set_dotted, validate_data
 from fishexp.errors import InputError
 from fishexp.results import atomic_write_text, csv_text, read_run_status
 
@@ -101,17 +101,6 @@ class Sweep:
         return data
 
 
-def _set(data: dict[str, Any], dotted: str, value: Any) -> None:
-    node = data
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        child = node.get(part)
-        if not isinstance(child, dict):
-            child = node[part] = {}
-        node = child
-    node[parts[-1]] = value
-
-
 def load_sweep(path: Path | str) -> Sweep:
     """Read and validate a sweep file and every one of its cases (InputError otherwise)."""
     path = Path(path)
@@ -119,16 +108,7 @@ def load_sweep(path: Path | str) -> Sweep:
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
-        problems = []
-        for err in exc.errors(include_url=False):
-            loc = [str(p) for p in err["loc"]]
-            loc = ["zip" if p == "zip_" else p for p in loc]
-            line = next((lines[tuple(loc[:n])] for n in range(len(loc), 0, -1)
-                         if tuple(loc[:n]) in lines), 1)
-            msg = err["msg"].removeprefix("Value error, ")
-            msg = "unknown key" if err["type"] == "extra_forbidden" else msg
-            problems.append(f"{path}:{line}: {'.'.join(loc)}: {msg}")
-        raise InputError(problems) from None
+        raise InputError(format_errors(exc, str(path), data, lines)) from None
     base_path = (path.parent / spec.base).resolve()
     base, base_lines = read_yaml(base_path)
 
@@ -152,13 +132,22 @@ def load_sweep(path: Path | str) -> Sweep:
             if seed is not None:
                 overrides["seed"] = seed
             case_data = copy.deepcopy(base)
-            for key, value in overrides.items():
-                _set(case_data, key, value)
             index = len(cases) + len(problems)
+            where = ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+            bad = []
+            for key, value in overrides.items():
+                try:
+                    set_dotted(case_data, key, value)
+                except ValueError as exc:  # a key through a value that is not a mapping
+                    section = "grid" if key in spec.grid else "zip"
+                    bad.append(f"{path}:{lines.get((section, key), 1)}: {section}.{key}: "
+                               f"case {index} ({where}): {exc}")
+            if bad:
+                problems.extend(bad)
+                continue
             try:
                 resolved = validate_data(case_data, str(base_path), base_lines, base_path.parent).resolved()
             except InputError as exc:
-                where = ", ".join(f"{k}={v!r}" for k, v in overrides.items())
                 for problem in exc.problems:
                     bad_key = problem.split(": ")[1] if problem.count(": ") >= 2 else ""
                     section = "grid" if bad_key in spec.grid else "zip" if bad_key in spec.zip_ else None

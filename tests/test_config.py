@@ -164,3 +164,28 @@ def test_experiments_are_commented_and_valid(experiments: Path) -> None:
     assert (paper.track.horizon, paper.track.sample_time) == (1.5, 0.1)
     assert paper.track.Q == 0.9 and paper.track.R == 0.001
     assert yaml.safe_load((experiments / "paper.yaml").read_text())["pdf"]["mean"] == [3.0, 1.0]
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_nan_and_infinity_are_refused(tmp_path: Path, value: str) -> None:
+    path = write(tmp_path, f"""\
+        name: x
+        track:
+          rti_regularization: {value}
+        """)
+    (problem,) = problems(path)
+    assert problem.startswith(f"{path}:3: track.rti_regularization:")
+
+
+def test_set_dotted_is_the_one_path_for_overrides() -> None:
+    from fishexp.config import apply_overrides, set_dotted
+
+    data: dict = {"plan": {"dt": 0.1}, "name": "x"}
+    assert set_dotted(data, "plan.initial_state.X", 2.0) == ("plan", "initial_state", "X")
+    assert data["plan"] == {"dt": 0.1, "initial_state": {"X": 2.0}}
+    with pytest.raises(ValueError, match="name is not a mapping"):
+        set_dotted(data, "name.first", 1)
+    with pytest.raises(ValueError, match="dotted key"):
+        set_dotted(data, "plan..dt", 1)
+    with pytest.raises(InputError, match=r"--set name\.first=1: name is not a mapping"):
+        apply_overrides(data, ["name.first=1"])

@@ -11,11 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from fishexp.model import FishModel, TableI, alpha_to_u, rk4_step, u_to_alpha
+from fishexp import build
+from fishexp.model import alpha_to_u, rk4_step, u_to_alpha
 from fishexp.simulate import simulate_open_loop
+from tests.helpers import fish, spec_of
 
-CORRECTED = FishModel(preset="corrected")
-LITERAL = FishModel(preset="paper_literal")
+CORRECTED = fish("corrected")
+LITERAL = fish("paper_literal")
 
 
 def test_derived_constants_match_spec_table() -> None:
@@ -51,8 +53,8 @@ def test_steady_forward_speed_matches_reference() -> None:
 
 
 def test_speed_scales_with_frequency_and_sqrt_k_force() -> None:
-    fish = FishModel(preset="corrected", tail_frequency=math.pi, k_force=4.0).plant()
-    r = simulate_open_loop(fish, np.zeros(6), 0.0, math.radians(30), 200.0, 0.1)
+    model = build.plant_model(spec_of(model={"tail_frequency": math.pi, "k_force": 4.0}))
+    r = simulate_open_loop(model, np.zeros(6), 0.0, math.radians(30), 200.0, 0.1)
     assert r.steady_metrics()["steady_speed"] == pytest.approx(0.009988 * math.pi * 2, rel=0.01)
 
 
@@ -145,6 +147,6 @@ def test_rk4_matches_an_accurate_ode_solver() -> None:
 
 
 def test_mismatch_scales_table_i() -> None:
-    p = TableI().scaled({"C_D": 1.2})
+    p = CORRECTED.params.scaled({"C_D": 1.2})
     assert p.C_D == pytest.approx(0.386 * 1.2)
     assert p.m_b == 0.311

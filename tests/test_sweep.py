@@ -75,6 +75,14 @@ def test_unknown_key_in_grid_is_refused(tmp_path: Path) -> None:
         load_sweep(smoke_sweep(tmp_path, "  plan.bogus: [1]\n"))
 
 
+def test_a_grid_key_through_a_value_that_is_no_mapping_is_refused(tmp_path: Path) -> None:
+    path = smoke_sweep(tmp_path, "  name.first: [1]\n")
+    with pytest.raises(InputError) as info:
+        load_sweep(path)
+    (problem,) = info.value.problems
+    assert problem.startswith(f"{path}:5: grid.name.first: case 0") and "name is not a mapping" in problem
+
+
 def test_unequal_zip_lengths(tmp_path: Path) -> None:
     path = tmp_path / "z.yaml"
     path.write_text("base: smoke.yaml\nzip:\n  plan.dt: [0.1]\n  plan.horizon: [1, 2]\n")

@@ -1,0 +1,89 @@
+"""A whole experiment spec (SPEC §6): every section, the preset-dependent defaults stated
+explicitly, and the rules that span sections."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from pydantic import Field, model_validator
+
+from fishexp.config.base import Spec, at_path
+from fishexp.config.physics import ConstraintsSpec, DomainSpec, GaussianSpec, ModelSpec, PdfSpec
+from fishexp.config.plan import PlanSpec
+from fishexp.config.track import TrackSpec
+
+
+class ExperimentSpec(Spec):
+    name: str = Field("experiment", pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+                      description="run name, used in the result directory's name")
+    seed: int = Field(0, ge=0, description="seed of every random draw (noise, multi-start)")
+    model: ModelSpec = Field(default_factory=ModelSpec)
+    domain: DomainSpec = Field(default_factory=DomainSpec)
+    pdf: PdfSpec = Field(default_factory=GaussianSpec)
+    constraints: ConstraintsSpec = Field(default_factory=ConstraintsSpec)
+    plan: PlanSpec = Field(default_factory=PlanSpec)
+    track: TrackSpec = Field(default_factory=TrackSpec)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults_from_preset(cls, data: Any) -> Any:
+        """Fill the preset-dependent defaults so config.yaml states them explicitly."""
+        if not isinstance(data, Mapping):
+            return data
+        data = dict(data)
+        model = data.get("model") if isinstance(data.get("model"), Mapping) else {}
+        preset = model.get("preset", "corrected")
+        default_inputs = "u" if preset == "paper_literal" else "alpha"
+        plan = dict(data["plan"]) if isinstance(data.get("plan"), Mapping) else {}
+        if plan.get("inputs") is None:
+            plan["inputs"] = default_inputs
+        data["plan"] = plan
+        track = dict(data["track"]) if isinstance(data.get("track"), Mapping) else {}
+        if track.get("inputs") is None:
+            track["inputs"] = plan["inputs"]
+        # State the time defaults explicitly, so config.yaml says what ran. Raw values that are
+        # not numbers are left for the field validators to report.
+        fields = TrackSpec.model_fields
+        num = (int, float)
+        tp = track.get("horizon", fields["horizon"].default)
+        delta = track.get("sample_time", fields["sample_time"].default)
+        horizon = plan.get("horizon", PlanSpec.model_fields["horizon"].default)
+        if track.get("control_horizon") is None and isinstance(tp, num):
+            track["control_horizon"] = tp
+        if track.get("sim_dt") is None and isinstance(delta, num) and delta > 0:
+            track["sim_dt"] = delta / 20
+        if track.get("duration") is None and isinstance(horizon, num):
+            track["duration"] = horizon
+        data["track"] = track
+        return data
+
+    @model_validator(mode="after")
+    def _cross(self) -> ExperimentSpec:
+        s = self.plan.initial_state
+        L1, L2 = self.domain.size
+        if not (0 <= s.X <= L1):
+            raise at_path("plan.initial_state.X", f"{s.X} is outside the domain [0, {L1}]")
+        if not (0 <= s.Y <= L2):
+            raise at_path("plan.initial_state.Y", f"{s.Y} is outside the domain [0, {L2}]")
+        c = self.constraints
+        if not c.alpha0_deg[0] <= s.alpha0_deg <= c.alpha0_deg[1]:
+            raise at_path("plan.initial_state.alpha0_deg",
+                          f"{s.alpha0_deg} is outside constraints.alpha0_deg")
+        if not c.alpha_a_deg[0] <= s.alpha_a_deg <= c.alpha_a_deg[1]:
+            raise at_path("plan.initial_state.alpha_a_deg",
+                          f"{s.alpha_a_deg} is outside constraints.alpha_a_deg")
+        if self.plan.inputs == "u":
+            from fishexp.model import alpha_to_u
+
+            u1, u2 = alpha_to_u(math.radians(s.alpha0_deg), math.radians(s.alpha_a_deg))
+            if not (c.u1[0] <= u1 <= c.u1[1] and c.u2[0] <= u2 <= c.u2[1]):
+                raise at_path("plan.initial_state.alpha_a_deg",
+                          f"the initial inputs give u = ({u1:.4g}, {u2:.4g}), outside the u box "
+                          f"u1 in {list(c.u1)}, u2 in {list(c.u2)}")
+        return self
+
+    def resolved(self) -> dict[str, Any]:
+        """The spec as a plain dict with every default filled in (what config.yaml holds)."""
+        return self.model_dump(mode="json")

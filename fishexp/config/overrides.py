@@ -1,0 +1,53 @@
+"""Dotted keys: ``--set plan.dt=0.05`` on the command line and the keys of a sweep's grid go
+through the same code path."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import yaml
+
+from fishexp.config.yamlio import UniqueKeyLoader
+from fishexp.errors import InputError
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any) -> tuple[str, ...]:
+    """Set ``data[a][b]... = value`` for ``key = "a.b..."`` in place, creating missing mappings;
+    returns the key's parts. ``ValueError`` when the key is malformed or passes through a value
+    that is not a mapping."""
+    parts = tuple(key.strip().split("."))
+    if not key.strip() or any(not part for part in parts):
+        raise ValueError(f"{key!r} is not a dotted key like plan.dt")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        elif not isinstance(child, dict):
+            raise ValueError(f"{'.'.join(parts[: i + 1])} is not a mapping")
+        node = child
+    node[parts[-1]] = value
+    return parts
+
+
+def apply_overrides(
+    data: dict[str, Any], overrides: list[str]
+) -> tuple[dict[str, Any], set[tuple[str, ...]]]:
+    """Apply ``--set a.b=VALUE`` overrides (VALUE parsed as YAML) to a copy of ``data``; returns
+    it and the key paths that were set (their errors then point at ``--set``)."""
+    data = copy.deepcopy(data)
+    touched: set[tuple[str, ...]] = set()
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise InputError(f"--set {item}: expected KEY=VALUE with KEY like plan.dt")
+        try:
+            value = yaml.load(raw, Loader=UniqueKeyLoader)
+        except yaml.YAMLError as exc:
+            raise InputError(f"--set {item}: VALUE is not valid YAML: {exc}") from None
+        try:
+            touched.add(set_dotted(data, key, value))
+        except ValueError as exc:
+            raise InputError(f"--set {item}: {exc}") from None
+    return data, touched

@@ -1,0 +1,192 @@
+"""Spec sections of the fish, its domain and target PDF, and the input limits (SPEC §1-3, §6)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field, ValidationInfo, field_validator, model_validator
+
+from fishexp.config.base import Pair, Spec, at_path, ordered
+
+
+class ParamsSpec(Spec):
+    """Paper Table I (SI units; added masses negative by the hydrodynamic-derivative convention)."""
+
+    m_b: float = Field(0.311, gt=0, description="body mass [kg]")
+    m_ax: float = Field(-0.0621, description="added mass along x [kg] (hydrodynamic derivative)")
+    m_ay: float = Field(-0.2299, description="added mass along y [kg] (hydrodynamic derivative)")
+    J_bz: float = Field(5.0797e-4, gt=0, description="body inertia about z [kg m^2]")
+    J_az: float = Field(-1.0413e-4, description="added inertia about z [kg m^2]")
+    L: float = Field(0.08, gt=0, description="tail length [m]")
+    d: float = Field(0.025, gt=0, description="tail depth [m]")
+    c: float = Field(0.07, gt=0, description="body centre to tail joint [m]")
+    rho: float = Field(1000.0, gt=0, description="water density [kg/m^3]")
+    S: float = Field(0.0108, gt=0, description="body reference area [m^2]")
+    C_D: float = Field(0.386, gt=0, description="drag coefficient [-]")
+    C_L: float = Field(4.50, ge=0, description="lift coefficient [-]")
+    K_D: float = Field(7.82e-4, gt=0, description="drag moment coefficient [kg m^2]")
+
+    @model_validator(mode="after")
+    def _positive_inertia(self) -> ParamsSpec:
+        if self.m_b - self.m_ax <= 0:
+            raise at_path("m_ax", "m_b - m_ax must be positive")
+        if self.m_b - self.m_ay <= 0:
+            raise at_path("m_ay", "m_b - m_ay must be positive")
+        if self.J_bz - self.J_az <= 0:
+            raise at_path("J_az", "J_bz - J_az must be positive")
+        return self
+
+
+class KMomentSpec(Spec):
+    offset: float = Field(-0.0074, description="k0 of eq. 17, K_m = k0 + k1 |alpha0 in deg| (plant)")
+    slope_per_deg: float = Field(0.008432, description="k1 of eq. 17 [1/deg] (plant)")
+    simplified: float = Field(
+        0.2034, description="constant K_m of planner and controller (mean over |alpha0| in [0, 50] deg)"
+    )
+
+
+class ModelSpec(Spec):
+    preset: Literal["paper_literal", "corrected"] = Field(
+        "corrected", description="paper_literal: eqs. 14-16 as printed; corrected: dimensionally consistent"
+    )
+    tail_frequency: float = Field(2 * math.pi, gt=0, description="tail-beat frequency w_a [rad/s]")
+    k_force: float = Field(1.0, gt=0, description="K_force scaling [-]")
+    k_moment: KMomentSpec = Field(default_factory=KMomentSpec)
+    params: ParamsSpec = Field(default_factory=ParamsSpec)
+    eps_v: float = Field(1e-3, gt=0, description="speed smoothing in V = sqrt(vx^2 + vy^2 + eps_v^2) [m/s]")
+    eps_w: float = Field(1e-3, gt=0, description="yaw-rate smoothing of omega |omega| [rad/s]")
+
+
+class DomainSpec(Spec):
+    size: Pair = Field((6.0, 2.0), description="domain [0, L1] x [0, L2], sides [m]")
+
+    @field_validator("size")
+    @classmethod
+    def _positive(cls, v: Pair) -> Pair:
+        for i, side in enumerate(v):
+            if not side > 0:
+                raise ValueError(f"side {i + 1} is {side}: domain sides must be positive")
+        return v
+
+
+Cov = tuple[Pair, Pair]
+
+
+def check_cov(cov: Cov) -> Cov:
+    a = np.asarray(cov, dtype=float)
+    if not np.allclose(a, a.T, rtol=1e-12, atol=1e-15):
+        raise ValueError(f"covariance {a.tolist()} is not symmetric")
+    if not np.all(np.linalg.eigvalsh(a) > 0):
+        raise ValueError(f"covariance {a.tolist()} is not positive definite")
+    return cov
+
+
+class GaussianSpec(Spec):
+    kind: Literal["gaussian"] = "gaussian"
+    mean: Pair = Field((3.0, 1.0), description="mean [m]")
+    cov: Cov = Field(((0.15, 0.0), (0.0, 0.09)), description="covariance [m^2], 2x2 SPD")
+
+    _cov = field_validator("cov")(classmethod(lambda cls, v: check_cov(v)))
+
+
+class ComponentSpec(Spec):
+    weight: float = Field(gt=0, description="mixture weight (> 0, renormalised)")
+    mean: Pair
+    cov: Cov
+
+    _cov = field_validator("cov")(classmethod(lambda cls, v: check_cov(v)))
+
+
+class MixtureSpec(Spec):
+    kind: Literal["mixture"] = "mixture"
+    components: list[ComponentSpec] = Field(min_length=1)
+
+
+class UniformSpec(Spec):
+    kind: Literal["uniform"] = "uniform"
+
+
+class GridSpec(Spec):
+    kind: Literal["grid"] = "grid"
+    file: str = Field(
+        description="a .npy or .csv file of values on a regular grid over the domain, "
+        "rows = Y (row 0 at Y = 0), columns = X, nodes on the domain's edges; relative to the spec"
+    )
+
+    @field_validator("file")
+    @classmethod
+    def _load(cls, v: str, info: ValidationInfo) -> str:
+        base = Path((info.context or {}).get("base_dir", "."))
+        path = Path(v).expanduser()
+        path = path if path.is_absolute() else (base / path)
+        load_grid(path)  # raises ValueError with the reason
+        return str(path.resolve())
+
+    def values(self) -> np.ndarray:
+        return load_grid(Path(self.file))
+
+
+PdfSpec = Annotated[
+    GaussianSpec | MixtureSpec | UniformSpec | GridSpec, Field(discriminator="kind")
+]
+
+
+def load_grid(path: Path) -> np.ndarray:
+    """Read a PDF grid file; ValueError says what is wrong with it."""
+    if not path.is_file():
+        raise ValueError(f"grid file {path} does not exist")
+    try:
+        if path.suffix == ".npy":
+            values = np.load(path, allow_pickle=False)
+        elif path.suffix == ".csv":
+            values = np.loadtxt(path, delimiter=",", ndmin=2)
+        else:
+            raise ValueError(f"grid file {path}: expected a .npy or .csv file")
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"grid file {path} cannot be read: {exc}") from None
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 2 or min(values.shape) < 2:
+        raise ValueError(f"grid file {path}: expected a 2-D array of at least 2x2, got shape {values.shape}")
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"grid file {path}: values must be finite")
+    if np.any(values < 0):
+        raise ValueError(f"grid file {path}: values must be non-negative (min {values.min():g})")
+    if not values.sum() > 0:
+        raise ValueError(f"grid file {path}: values sum to zero")
+    return values
+
+
+class ConstraintsSpec(Spec):
+    alpha0_deg: Pair = Field((-50.0, 50.0), description="tail bias box [deg]")
+    alpha_a_deg: Pair = Field(
+        (1.2, 30.0), description="tail amplitude box [deg]; > 0 (alpha_a = 0 is a stationary point)"
+    )
+    rate: float = Field(math.pi / 2, gt=0, description="|d alpha0/dt|, |d alpha_a/dt| limit [rad/s] (eq. 44)")
+    u1: Pair = Field((0.0013, 0.7038), description="u1 box (eq. 45)")
+    u2: Pair = Field((-0.0006, 0.0006), description="u2 box (eq. 45)")
+    du1: Pair = Field((-3.0, 3.4), description="du1/dt box [1/s] (eq. 46)")
+    du2: Pair = Field((-1.1, 1.2), description="du2/dt box [1/s] (eq. 46)")
+
+    @field_validator("alpha0_deg", "u1", "u2", "du1", "du2")
+    @classmethod
+    def _order(cls, v: Pair) -> Pair:
+        return ordered(v)
+
+    @field_validator("alpha_a_deg")
+    @classmethod
+    def _amplitude(cls, v: Pair) -> Pair:
+        ordered(v)
+        if not v[0] > 0:
+            raise ValueError("the amplitude's lower bound must be > 0 deg: alpha_a = 0 is a spurious "
+                             "stationary point (SPEC §2)")
+        return v
+
+    def box(self, inputs: str) -> Any:
+        from fishexp.constraints import InputBox
+
+        if inputs == "alpha":
+            return InputBox.alpha(self.alpha0_deg, self.alpha_a_deg, self.rate)
+        return InputBox.u(self.u1, self.u2, self.du1, self.du2)

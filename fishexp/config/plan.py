@@ -1,0 +1,69 @@
+"""The ``plan`` section of a spec (SPEC §4, §6)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, ValidationInfo, field_validator
+
+from fishexp.config.base import Spec, Weight2, diag_weight, divides, non_negative_weights
+
+
+class InitialStateSpec(Spec):
+    X: float = Field(1.5, description="initial position X [m]")
+    Y: float = Field(0.5, description="initial position Y [m]")
+    psi: float = Field(0.0, description="initial heading [rad]")
+    vx: float = Field(0.0, description="initial surge speed [m/s]")
+    vy: float = Field(0.0, description="initial sway speed [m/s]")
+    omega: float = Field(0.0, description="initial yaw rate [rad/s]")
+    alpha0_deg: float = Field(0.0, description="initial tail bias [deg]")
+    alpha_a_deg: float = Field(15.0, description="initial tail amplitude [deg]")
+
+
+class PlanSpec(Spec):
+    method: Literal["pto", "direct"] = Field("pto", description="pto (paper) or direct (IPOPT)")
+    descent: Literal["newton", "riccati"] = Field("newton", description="PTO descent metric")
+    inputs: Literal["alpha", "u"] | None = Field(
+        None, description="input parametrisation (default: alpha for corrected, u for paper_literal)"
+    )
+    horizon: float = Field(5.0, gt=0, description="planning horizon T [s]")
+    dt: float = Field(0.1, gt=0, description="sample interval [s]; must divide the horizon")
+    substeps: int = Field(8, ge=1, description="RK4 sub-steps per dt")
+    harmonics: int = Field(20, ge=1, le=200, description="K: k_i in 0..K, (K+1)^2 coefficients")
+    ergodic_weight: float = Field(20.0, gt=0, description="q of eq. 20")
+    control_weight: Weight2 = Field(0.01, description="R of eq. 20: a scalar (R = r I) or its diagonal")
+    barrier_weight: float = Field(1000.0, ge=0, description="weight of the box, rate and domain barrier")
+    domain_barrier: bool = Field(True, description="penalise leaving the domain (the basis is blind to it)")
+    initial_state: InitialStateSpec = Field(default_factory=InitialStateSpec)
+    max_iterations: int = Field(100, ge=1, description="iteration limit")
+    tolerance: float = Field(1e-6, gt=0, description="stop when |directional derivative| falls below")
+    input_margin: float = Field(
+        0.0, ge=0, lt=0.5, description="fraction of each input box width the plan leaves free on both sides "
+        "(authority the tracker keeps to catch up and to absorb model mismatch)")
+    starts: int | None = Field(
+        None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
+    )
+    jit: bool = Field(True, description="compile the planner's step functions with gcc (cached on disk; "
+                      "falls back to CasADi's VM when no compiler works)")
+
+    _w = field_validator("control_weight")(classmethod(lambda cls, v: non_negative_weights(v)))
+
+    @field_validator("dt")
+    @classmethod
+    def _dt(cls, v: float, info: ValidationInfo) -> float:
+        horizon = info.data.get("horizon")
+        if horizon is not None:
+            if v > horizon:
+                raise ValueError(f"dt = {v} is larger than the horizon {horizon}")
+            if not divides(v, horizon):
+                raise ValueError(f"dt = {v} does not divide the horizon {horizon}")
+        return v
+
+    @property
+    def R(self) -> np.ndarray:
+        return diag_weight(self.control_weight, 2)
+
+    @property
+    def samples(self) -> int:
+        return round(self.horizon / self.dt)

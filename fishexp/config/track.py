@@ -1,0 +1,97 @@
+"""The ``track`` section of a spec (SPEC §5, §6)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from fishexp.config.base import Pair, Spec, Weight2, Weight3, at_path, divides, non_negative_weights
+from fishexp.config.physics import ParamsSpec
+
+
+class OffsetSpec(Spec):
+    X: float = Field(0.0, description="[m]")
+    Y: float = Field(0.0, description="[m]")
+    psi: float = Field(0.0, description="[rad]")
+
+
+_TABLE_I = tuple(ParamsSpec.model_fields)
+
+
+class MismatchSpec(Spec):
+    k_force: float = Field(1.0, gt=0, description="plant K_force = this x model.k_force")
+    k_moment: float = Field(1.0, gt=0, description="plant K_moment law scaled by this factor")
+    params: dict[str, float] = Field(
+        default_factory=dict, description="scale factors on Table I values of the plant"
+    )
+
+    @field_validator("params")
+    @classmethod
+    def _names(cls, v: dict[str, float]) -> dict[str, float]:
+        for name, factor in v.items():
+            if name not in _TABLE_I:
+                raise at_path(name, f"not a Table I parameter (one of {', '.join(_TABLE_I)})")
+            if not factor > 0:
+                raise at_path(name, f"scale factor must be positive, got {factor}")
+        return v
+
+
+class NoiseSpec(Spec):
+    """Standard deviations of Gaussian measurement noise on the state the controller sees."""
+
+    vx: float = Field(0.0, ge=0, description="[m/s]")
+    vy: float = Field(0.0, ge=0, description="[m/s]")
+    omega: float = Field(0.0, ge=0, description="[rad/s]")
+    X: float = Field(0.0, ge=0, description="[m]")
+    Y: float = Field(0.0, ge=0, description="[m]")
+    psi: float = Field(0.0, ge=0, description="[rad]")
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.array([self.vx, self.vy, self.omega, self.X, self.Y, self.psi])
+
+
+class TrackSpec(Spec):
+    inputs: Literal["alpha", "u"] | None = Field(None, description="default: as the plan")
+    horizon: float = Field(15.0, gt=0, description="prediction horizon Tp [s]")
+    control_horizon: float | None = Field(None, gt=0, description="Tc <= Tp [s]; default Tp")
+    sample_time: float = Field(1.0, gt=0, description="control period delta [s]")
+    substeps: int | None = Field(
+        4, ge=1, description="RK4 sub-steps per delta in the prediction; null: the fewest that are stable "
+        "at the top speed the input box allows (fast paper_literal fish need 10-20)")
+    Q: Weight3 = Field(0.9, description="weight of [e_X, e_Y, e_psi]: scalar or diagonal")
+    R: Weight2 = Field(0.001, description="weight of u = (u1, u2) (eq. 43): scalar or diagonal")
+    solver: Literal["ipopt", "fatrop", "rti"] = Field("ipopt", description="NMPC solver")
+    jit: bool = Field(False, description="compile the solver with gcc (cached on disk)")
+    sim_dt: float | None = Field(None, gt=0, description="plant RK4 step [s]; default delta/20")
+    duration: float | None = Field(None, gt=0, description="closed loop [s]; default plan horizon")
+    initial_offset: OffsetSpec = Field(default_factory=OffsetSpec)
+    mismatch: MismatchSpec = Field(default_factory=MismatchSpec)
+    current: Pair = Field((0.0, 0.0), description="uniform water current (cx, cy) [m/s]")
+    noise: NoiseSpec = Field(default_factory=NoiseSpec)
+    max_consecutive_failures: int = Field(5, ge=1, description="fail the run after this many in a row")
+    tol: float = Field(1e-6, gt=0, description="convergence tolerance of ipopt and fatrop")
+    rti_iterations: int = Field(1, ge=1, description="rti: Gauss-Newton QPs per control step (1 = pure RTI)")
+    rti_regularization: float = Field(
+        0.0, ge=0, description="rti: Levenberg-Marquardt damping rho I added to the Gauss-Newton Hessian "
+        "(0 = plain RTI; 0.2 tracked best on the physical preset, see benchmarks/README.md)")
+
+    _q = field_validator("Q", "R")(classmethod(lambda cls, v: non_negative_weights(v)))
+
+    @model_validator(mode="after")
+    def _horizons(self) -> TrackSpec:
+        if not divides(self.sample_time, self.horizon) or self.sample_time > self.horizon:
+            raise at_path("sample_time", f"{self.sample_time} does not divide the horizon {self.horizon}")
+        if self.control_horizon is not None:
+            if self.control_horizon > self.horizon + 1e-12:
+                raise at_path("control_horizon", f"{self.control_horizon} is longer than the prediction "
+                          f"horizon {self.horizon}")
+            if not divides(self.sample_time, self.control_horizon):
+                raise at_path("control_horizon", f"sample_time {self.sample_time} does not divide "
+                          f"{self.control_horizon}")
+        if self.sim_dt is not None and (self.sim_dt > self.sample_time
+                                        or not divides(self.sim_dt, self.sample_time)):
+            raise at_path("sim_dt", f"{self.sim_dt} does not divide sample_time {self.sample_time}")
+        return self
