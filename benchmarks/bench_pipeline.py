@@ -6,10 +6,10 @@ Two measurements side by side:
   (process start to exit), with its ``run.json`` wall time and ``metrics.json`` plan/track solve
   times; start-up is measured separately as ``python -c "import fishexp.cli"`` and
   ``fishexp --help``.
-* **phases**: the same steps as ``fishexp.commands.run_spec`` called one by one (imports,
-  ``run_plan``, ``run_track``, ``report.draw``) with a stopwatch around each, in a fresh process
-  per repetition (cold, as the CLI is), so that start-up, plan, track and figures are split
-  exactly. CSV writing is inside plan and track (``run_plan`` / ``run_track`` write them).
+* **phases**: the same steps as ``fishexp.pipeline.full_run`` called one by one (imports,
+  ``plan_result`` + its files, ``track_result`` + its files, ``report.draw``) with a stopwatch
+  around each, in a fresh process per repetition (cold, as the CLI is), so that start-up, plan,
+  track and figures are split exactly. CSV writing is inside plan and track.
 
 The closed loop's real-time factor is simulated seconds / wall seconds of the track phase.
 """
@@ -79,7 +79,7 @@ def subprocess_runs(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
             rec["track_rmse"] = tr.get("rmse_position")
             solver_csv = out / "track_solver.csv"
             if solver_csv.exists():
-                from fishexp.results import read_csv
+                from fishexp.csvio import read_csv
 
                 rec["track_solve_total_s"] = float(sum(read_csv(solver_csv)["solve_time_s"]))
         except (OSError, ValueError) as exc:
@@ -94,23 +94,25 @@ def _phases(work: Path) -> dict[str, Any]:
     """One cold ``fishexp run``, phase by phase (runs in a fresh child process)."""
     t = {}
     t0 = _T_MODULE if __name__ == "__main__" else time.perf_counter()
-    from fishexp import build, commands, report
+    from fishexp import build, pipeline, report
     from fishexp.config import load_spec
-    from fishexp.results import read_csv
 
     t["import_s"] = time.perf_counter() - t0  # numpy (via common), fishexp, casadi, matplotlib
     t1 = time.perf_counter()
     spec = load_spec(SPEC)
-    pp, tp = build.plan_problem(spec), build.control_problem(spec)
-    run = commands.open_run(spec, work, "run", ["bench"])
+    scenario = build.scenario(spec)
+    run = pipeline.open_run(spec, work)
     t["setup_s"] = time.perf_counter() - t1
     with run.running("run", ["bench"], spec.seed):
         t1 = time.perf_counter()
-        plan_m = commands.run_plan(spec, pp, run, lambda _: None)
+        plan = pipeline.plan_result(spec)
+        plan.write(run)
+        plan_m = plan.metrics
         t["plan_s"] = time.perf_counter() - t1
-        cols = read_csv(run.file("plan.csv"))
         t1 = time.perf_counter()
-        track_m = commands.run_track(spec, tp, cols, run, True)
+        track = pipeline.track_result(spec, plan)
+        track.write(run)
+        track_m = track.metrics
         t["track_s"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         report.draw(run.path)
@@ -119,10 +121,10 @@ def _phases(work: Path) -> dict[str, Any]:
     t["plan_solve_s"] = plan_m.get("solve_time_s")
     t["track_build_s"] = track_m.get("build_time_s")
     t["track_step_median_s"] = track_m.get("solve_time_median_s")
-    t["simulated_s"] = float(tp.duration)
+    t["simulated_s"] = float(scenario.duration)
     loop_s = t["track_s"] - (t["track_build_s"] or 0.0)  # closed loop + CSVs, without the build
-    t["real_time_factor"] = tp.duration / loop_s if loop_s > 0 else None
-    t["real_time_factor_incl_build"] = tp.duration / t["track_s"] if t["track_s"] > 0 else None
+    t["real_time_factor"] = scenario.duration / loop_s if loop_s > 0 else None
+    t["real_time_factor_incl_build"] = scenario.duration / t["track_s"] if t["track_s"] > 0 else None
     return t
 
 

@@ -11,12 +11,12 @@ import numpy as np
 
 from fishexp.config import ExperimentSpec, GridSpec
 from fishexp.constraints import InputBox
-from fishexp.model import FishModel, TableI, alpha_to_u, both_parametrisations
+from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.ergodic import ErgodicBasis, TargetPDF
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
-    from fishexp.tracking import ClosedLoopSolution, ControlProblem, NmpcOptions, Reference, Scenario
+    from fishexp.tracking import ControlProblem, NmpcOptions, Reference, Scenario
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -180,42 +180,6 @@ def scenario(spec: ExperimentSpec) -> Scenario:
         noise_std=tuple(float(v) for v in t.noise.std),  # type: ignore[arg-type]
         max_consecutive_failures=t.max_consecutive_failures,
     )
-
-
-def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> dict[str, np.ndarray]:
-    """SPEC §7 ``plan.csv`` columns. Row ``i``'s rates act on ``[t_i, t_{i+1})``; the last row,
-    which starts no interval, carries zero rates."""
-    w_full = np.vstack([w, np.zeros((1, 2))])
-    cols = {"t": t, "X": z[:, 3], "Y": z[:, 4], "psi": z[:, 5], "vx": z[:, 0], "vy": z[:, 1],
-            "omega": z[:, 2]}
-    cols.update(both_parametrisations(z[:, 6:8], inputs))
-    cols.update(w1=w_full[:, 0], w2=w_full[:, 1])
-    return cols
-
-
-TRACK_COLUMNS: tuple[str, ...] = (
-    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2",
-    "X_ref", "Y_ref", "psi_ref", "e_X", "e_Y", "e_psi",
-)
-SOLVER_COLUMNS: tuple[str, ...] = ("step", "t", "solve_time_s", "iterations", "status", "cost")
-
-
-def track_columns(sol: ClosedLoopSolution) -> dict[str, np.ndarray]:
-    """The SPEC §7 ``track.csv`` columns."""
-    x = sol.x
-    cols = {
-        "t": sol.t, "X": x[:, 3], "Y": x[:, 4], "psi": x[:, 5],
-        "vx": x[:, 0], "vy": x[:, 1], "omega": x[:, 2],
-        "alpha0": sol.alpha0, "alpha_a": sol.alpha_a, "u1": sol.u1, "u2": sol.u2,
-        "X_ref": sol.ref[:, 0], "Y_ref": sol.ref[:, 1], "psi_ref": sol.ref[:, 2],
-        "e_X": sol.err[:, 0], "e_Y": sol.err[:, 1], "e_psi": sol.err[:, 2],
-    }
-    return {k: np.asarray(cols[k]) for k in TRACK_COLUMNS}
-
-
-def solver_columns(sol: ClosedLoopSolution) -> dict[str, list]:
-    """The SPEC §7 ``track_solver.csv`` columns (one row per control step)."""
-    return {k: [row[k] for row in sol.solver_log] for k in SOLVER_COLUMNS}
 
 
 def reference_from_plan(plan: dict[str, np.ndarray], inputs: str) -> Reference:

@@ -1,17 +1,19 @@
 """The ``fishexp`` command line (SPEC §6b). Thin: parse, call ``fishexp.commands``, map errors.
 
-Exit codes: 0 ok; 1 the computation failed (the run directory says why); 2 invalid input.
-Errors print one line per problem and no traceback unless ``--debug``.
+Exit codes: 0 ok; 1 the computation failed (the run directory says why); 2 invalid input;
+130 interrupted (Ctrl-C). Errors print one line per problem and no traceback unless ``--debug``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, TypeVar
 
+import click
 import typer
 
 from fishexp.errors import FishexpError, InputError
@@ -33,7 +35,6 @@ OutOpt = Annotated[Path | None, typer.Option(
     "--out", help="Run directory to create (default results/<stamp>-<name>); never overwritten.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
 
-_state: dict[str, bool] = {"debug": False}
 T = TypeVar("T")
 
 
@@ -41,7 +42,13 @@ T = TypeVar("T")
 def _main(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
 ) -> None:
-    _state["debug"] = debug
+    # Figures are files here: the command line (and only it) picks the non-interactive backend.
+    os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def _debug() -> bool:
+    ctx = click.get_current_context(silent=True)
+    return bool(ctx is not None and ctx.find_root().params.get("debug"))
 
 
 def _err(line: str) -> None:
@@ -53,13 +60,13 @@ def _guard(fn: Callable[[], T]) -> T:
     try:
         return fn()
     except InputError as exc:
-        if _state["debug"]:
+        if _debug():
             raise
         for line in exc.problems:
             _err(f"error: {line}")
         raise typer.Exit(2) from None
     except FishexpError as exc:
-        if _state["debug"]:
+        if _debug():
             raise
         _err(f"error: {exc}")
         raise typer.Exit(exc.exit_code) from None
@@ -69,7 +76,7 @@ def _guard(fn: Callable[[], T]) -> T:
     except typer.Exit:
         raise
     except Exception as exc:  # the computation failed: the run directory records it
-        if _state["debug"]:
+        if _debug():
             raise
         _err(f"error: {type(exc).__name__}: {exc} (run with --debug for a traceback)")
         raise typer.Exit(1) from None
@@ -113,8 +120,8 @@ def simulate(
     """Open-loop run of the plant (non-simplified model) from rest under constant inputs."""
     from fishexp import commands
 
-    path, _ = _guard(lambda: commands.simulate(spec, set_ or [], out, sys.argv, alpha0_deg, alpha_a_deg,
-                                               duration, dt, echo=_echo(quiet)))
+    path = _guard(lambda: commands.simulate(spec, set_ or [], out, sys.argv, alpha0_deg, alpha_a_deg,
+                                            duration, dt, echo=_echo(quiet)))
     typer.echo(str(path))
 
 
@@ -123,7 +130,7 @@ def plan(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt
     """Ergodic trajectory plan (writes plan.csv, plan_iterations.csv, metrics.json, figures)."""
     from fishexp import commands
 
-    path, _ = _guard(lambda: commands.plan(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
+    path = _guard(lambda: commands.plan(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
     typer.echo(f"results in {path}")
 
 
@@ -138,7 +145,7 @@ def track(
     """NMPC tracking of a plan (plans first when --plan is not given)."""
     from fishexp import commands
 
-    path, _ = _guard(lambda: commands.track(spec, set_ or [], out, sys.argv, plan_dir, _echo(quiet), quiet))
+    path = _guard(lambda: commands.track(spec, set_ or [], out, sys.argv, plan_dir, _echo(quiet), quiet))
     typer.echo(f"results in {path}")
 
 
@@ -147,7 +154,7 @@ def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt 
     """Plan then track: the paper's whole pipeline, in one run directory."""
     from fishexp import commands
 
-    path, _ = _guard(lambda: commands.run_pipeline(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
+    path = _guard(lambda: commands.run(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
     typer.echo(f"results in {path}")
 
 
@@ -192,6 +199,3 @@ def plot(run_dir: RunDirArg) -> None:
     files = _guard(lambda: commands.plot(run_dir))
     typer.echo(f"{len(files)} figures in {Path(run_dir) / 'figures'}")
 
-
-def main(argv: list[str] | None = None) -> Any:  # pragma: no cover - console entry
-    return app(argv)

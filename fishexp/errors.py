@@ -23,6 +23,13 @@ class InputError(FishexpError):
 
 
 class ComputationError(FishexpError):
-    """The computation failed (exit code 1); the run directory records why."""
+    """The computation failed (exit code 1); the run directory records why.
+
+    ``partial`` holds what was reached before the failure, when there is something to keep
+    (e.g. the planner's last good iterate)."""
 
     exit_code = 1
+
+    def __init__(self, message: str, partial: object = None) -> None:
+        super().__init__(message)
+        self.partial = partial

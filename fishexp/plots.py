@@ -1,8 +1,10 @@
 """Figures drawn from the columns of the result files (plotting never computes the science).
 
-Every function takes plain column dicts (as read back from the CSV files), draws on new axes,
-and returns the figure, so ``fishexp plot RUN_DIR`` redraws exactly what a run drew.
-matplotlib is imported lazily (0.65 s) with the non-interactive Agg backend.
+Every ``*_figure`` function takes plain column dicts (as read back from the CSV files) and
+returns a new :class:`matplotlib.figure.Figure`, so ``fishexp plot RUN_DIR`` redraws exactly
+what a run drew; the ``draw_*`` functions draw on the Axes they are given (the results'
+``.plot(ax)``). Figures are made without ``pyplot``: no backend is chosen and no global figure
+state is touched, so a library user's backend stays theirs. matplotlib is imported lazily.
 """
 
 from __future__ import annotations
@@ -16,32 +18,32 @@ import numpy as np
 Columns = Mapping[str, np.ndarray]
 
 
-def _plt() -> Any:
-    import matplotlib
+def _figure(figsize: tuple[float, float]) -> Any:
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    return Figure(figsize=figsize)
 
-    return plt
+
+def _subplots(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (8, 4), **kw: Any) -> Any:
+    fig = _figure(figsize)
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def save(fig: Any, path: Path) -> Path:
-    """Save ``fig`` to ``path`` atomically and close it."""
+    """Save ``fig`` to ``path`` atomically (a PNG)."""
     import io
 
-    from fishexp.results import atomic_write_bytes
+    from fishexp.rundir import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _plt().close(fig)
     atomic_write_bytes(path, buf.getvalue())
     return path
 
 
 def simulation_figure(sim: Columns, title: str = "") -> Any:
     """Open-loop path, speed and yaw rate."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = _subplots(1, 3, figsize=(13, 4))
     ax = axes[0]
     ax.plot(sim["X"], sim["Y"], lw=1.2)
     ax.plot(sim["X"][0], sim["Y"][0], "o", color="tab:red", label="start")
@@ -62,8 +64,7 @@ def simulation_figure(sim: Columns, title: str = "") -> Any:
 
 def pdf_surface_figure(xg: np.ndarray, yg: np.ndarray, density: np.ndarray) -> Any:
     """The target PDF as a 3-D surface (paper Fig. 5). ``density[i_y, i_x]``."""
-    plt = _plt()
-    fig = plt.figure(figsize=(8, 5))
+    fig = _figure((8, 5))
     ax = fig.add_subplot(projection="3d")
     gx, gy = np.meshgrid(xg, yg)
     ax.plot_surface(gx, gy, density, cmap="viridis", linewidth=0, antialiased=True)
@@ -78,12 +79,14 @@ def _pdf_contours(ax: Any, xg: np.ndarray, yg: np.ndarray, density: np.ndarray) 
     ax.set_aspect("equal")
 
 
-def plan_over_pdf_figure(plan: Columns, xg: np.ndarray, yg: np.ndarray, density: np.ndarray,
-                         ergodic_metric: float | None = None) -> Any:
+Density = tuple[np.ndarray, np.ndarray, np.ndarray]  # xg, yg, density[i_y, i_x]
+
+
+def draw_plan(ax: Any, plan: Columns, density: Density | None = None,
+              ergodic_metric: float | None = None) -> Any:
     """The plan over the PDF contours, start and end marked (paper Fig. 6)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4))
-    _pdf_contours(ax, xg, yg, density)
+    if density is not None:
+        _pdf_contours(ax, *density)
     ax.plot(plan["X"], plan["Y"], color="tab:red", lw=1.5, label="plan")
     ax.plot(plan["X"][0], plan["Y"][0], "s", color="tab:green", ms=8, label="start")
     ax.plot(plan["X"][-1], plan["Y"][-1], "^", color="tab:blue", ms=8, label="end")
@@ -92,21 +95,37 @@ def plan_over_pdf_figure(plan: Columns, xg: np.ndarray, yg: np.ndarray, density:
         title += f" (E = {ergodic_metric:.4g})"
     ax.set(xlabel="X [m]", ylabel="Y [m]", title=title)
     ax.legend(loc="upper right")
+    return ax
+
+
+def draw_tracking(ax: Any, plan: Columns | None, track: Columns, density: Density | None = None) -> Any:
+    """Planned (else the reference) versus closed-loop path over the PDF, starts marked (paper
+    Fig. 7)."""
+    if density is not None:
+        _pdf_contours(ax, *density)
+    X, Y = (plan["X"], plan["Y"]) if plan is not None else (track["X_ref"], track["Y_ref"])
+    ax.plot(X, Y, color="tab:red", lw=1.5, label="plan")
+    ax.plot(track["X"], track["Y"], ":", color="tab:blue", lw=1.8, label="closed loop")
+    ax.plot(X[0], Y[0], "s", color="tab:green", ms=8, label="plan start")
+    ax.plot(track["X"][0], track["Y"][0], "o", color="tab:red", ms=7, label="fish start")
+    ax.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory tracking")
+    ax.legend(loc="upper right")
+    return ax
+
+
+def plan_over_pdf_figure(plan: Columns, xg: np.ndarray, yg: np.ndarray, density: np.ndarray,
+                         ergodic_metric: float | None = None) -> Any:
+    """The plan over the PDF contours (paper Fig. 6)."""
+    fig, ax = _subplots(figsize=(10, 4))
+    draw_plan(ax, plan, (xg, yg, density), ergodic_metric)
     return fig
 
 
 def tracking_figure(plan: Columns, track: Columns, xg: np.ndarray, yg: np.ndarray,
                     density: np.ndarray) -> Any:
-    """Planned versus closed-loop path over the PDF, starts marked (paper Fig. 7)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4))
-    _pdf_contours(ax, xg, yg, density)
-    ax.plot(plan["X"], plan["Y"], color="tab:red", lw=1.5, label="plan")
-    ax.plot(track["X"], track["Y"], ":", color="tab:blue", lw=1.8, label="closed loop")
-    ax.plot(plan["X"][0], plan["Y"][0], "s", color="tab:green", ms=8, label="plan start")
-    ax.plot(track["X"][0], track["Y"][0], "o", color="tab:red", ms=7, label="fish start")
-    ax.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory tracking")
-    ax.legend(loc="upper right")
+    """Planned versus closed-loop path over the PDF (paper Fig. 7)."""
+    fig, ax = _subplots(figsize=(10, 4))
+    draw_tracking(ax, plan, track, (xg, yg, density))
     return fig
 
 
@@ -115,8 +134,7 @@ def inputs_figure(cols: Columns, bounds: Mapping[str, Sequence[float]], title: s
     """Both parametrisations of the inputs over time with their box bounds.
 
     ``bounds`` maps column names (``alpha0``, ``alpha_a``, ``u1``, ``u2``) to ``(lo, hi)``."""
-    plt = _plt()
-    fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
+    fig, axes = _subplots(2, 2, figsize=(12, 6), sharex=True)
     labels = {"alpha0": "alpha0 [deg]", "alpha_a": "alpha_a [deg]", "u1": "u1", "u2": "u2"}
     for ax, name in zip(axes.ravel(), ("alpha0", "alpha_a", "u1", "u2"), strict=True):
         scale = 180 / np.pi if name.startswith("alpha") else 1.0
@@ -136,8 +154,7 @@ def inputs_figure(cols: Columns, bounds: Mapping[str, Sequence[float]], title: s
 def rates_figure(cols: Columns, names: Sequence[str], bounds: Mapping[str, Sequence[float]],
                  title: str) -> Any:
     """Input rates over time with their limits."""
-    plt = _plt()
-    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.5 * len(names)), sharex=True)
+    fig, axes = _subplots(len(names), 1, figsize=(10, 2.5 * len(names)), sharex=True)
     for ax, name in zip(np.atleast_1d(axes), names, strict=True):
         ax.step(cols["t"], cols[name], where="post")
         for b in bounds.get(name, ()):
@@ -151,8 +168,7 @@ def rates_figure(cols: Columns, names: Sequence[str], bounds: Mapping[str, Seque
 
 def convergence_figure(iterations: Columns) -> Any:
     """Objective and ergodic metric per planner iteration."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots(figsize=(7, 4))
     it = iterations["iteration"]
     ax.semilogy(it, iterations["objective"], "o-", ms=3, label="objective J")
     ax.semilogy(it, iterations["ergodic_metric"], "s-", ms=3, label="ergodic metric E")
@@ -164,8 +180,7 @@ def convergence_figure(iterations: Columns) -> Any:
 
 def errors_figure(track: Columns) -> Any:
     """Position and heading errors over time."""
-    plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+    fig, axes = _subplots(2, 1, figsize=(10, 5), sharex=True)
     t = track["t"]
     axes[0].plot(t, track["e_X"], label="e_X")
     axes[0].plot(t, track["e_Y"], label="e_Y")
@@ -182,8 +197,7 @@ def errors_figure(track: Columns) -> Any:
 
 def solve_time_figure(solver: Columns) -> Any:
     """NMPC solve time per control step."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = _subplots(figsize=(8, 3.5))
     ax.plot(solver["t"], np.asarray(solver["solve_time_s"]) * 1e3, ".-", ms=3)
     ax.set(xlabel="t [s]", ylabel="solve time [ms]", title="NMPC solve time per step")
     ax.grid(alpha=0.3)
@@ -193,8 +207,7 @@ def solve_time_figure(solver: Columns) -> Any:
 def sweep_figure(metric: str, xlabel: str, series: Mapping[str, tuple[Sequence[Any], Sequence[float]]],
                  categorical: bool = False) -> Any:
     """One metric against the first swept key, a line per value of the other keys."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots(figsize=(7, 4))
     for label, (x, y) in series.items():
         xs = range(len(x)) if categorical else x
         ax.plot(list(xs), y, "o-", label=label or None)

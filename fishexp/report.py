@@ -12,7 +12,7 @@ import numpy as np
 
 from fishexp import build, plots
 from fishexp.config import ExperimentSpec, load_spec
-from fishexp.results import read_csv
+from fishexp.csvio import read_csv
 
 
 def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -61,7 +61,9 @@ def draw(run_dir: Path) -> list[Path]:
     track = read_csv(run_dir / "track.csv") if (run_dir / "track.csv").exists() else None
     if (run_dir / "simulation.csv").exists():
         sim = read_csv(run_dir / "simulation.csv")
-        written.append(plots.save(plots.simulation_figure(sim, spec.model.preset), out / "simulation.png"))
+        title = (f"{spec.model.preset}: alpha0 = {np.degrees(sim['alpha0'][0]):.4g} deg, "
+                 f"alpha_a = {np.degrees(sim['alpha_a'][0]):.4g} deg")
+        written.append(plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))
     if plan is None and track is None:
         return written
     xg, yg, dens = density_grid(spec)

@@ -1,241 +1,258 @@
-"""Run directories (SPEC §7): one directory per command, written atomically, never overwritten.
+"""Result objects: what a plan and a closed loop produce, as the files of a run hold them.
 
-``run.json`` says ``running`` while the command works and ``ok`` or ``failed`` at the end. Every
-file goes through a temporary file and an atomic rename, so a run killed at any moment leaves
-either the old file or the new one, never half of one; and ``ok`` is written last.
+Each result owns its CSV schema (SPEC §7): :meth:`PlanResult.write` / :meth:`TrackResult.write`
+write it into a run directory and :func:`read_run` reads it back, so a result computed in Python
+and one read from a run directory are the same object. ``.metrics`` is the section of
+``metrics.json``, ``.columns()`` the main CSV file's columns, ``.plot(ax=None)`` draws the path
+figure and returns the matplotlib Axes (the python-control pattern).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import platform
-import socket
-import subprocess
-import sys
-import tempfile
-import time
-from collections.abc import Iterator, Mapping
-from datetime import UTC, datetime
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fishexp.csvio import read_csv
 from fishexp.errors import InputError
+from fishexp.model import both_parametrisations
 
-RESULTS_ROOT = Path("results")
+if TYPE_CHECKING:
+    from fishexp.config import ExperimentSpec
+    from fishexp.planning import PlanSolution
+    from fishexp.rundir import RunDirectory
+    from fishexp.tracking import ClosedLoopSolution
+
+Columns = dict[str, np.ndarray]
+
+PLAN_COLUMNS: tuple[str, ...] = (
+    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2", "w1", "w2",
+)
+ITERATION_COLUMNS: tuple[str, ...] = (
+    "iteration", "objective", "ergodic_metric", "control_effort", "step", "dir_derivative",
+)
+TRACK_COLUMNS: tuple[str, ...] = (
+    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2",
+    "X_ref", "Y_ref", "psi_ref", "e_X", "e_Y", "e_psi",
+)
+SOLVER_COLUMNS: tuple[str, ...] = ("step", "t", "solve_time_s", "iterations", "status", "cost")
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _checked(cols: Mapping[str, np.ndarray], names: tuple[str, ...], path: Path) -> Columns:
+    missing = [n for n in names if n not in cols]
+    if missing or len(cols.get(names[0], ())) < 1:
+        raise InputError(f"{path}: not a fishexp file (missing columns {missing} or no rows)")
+    return {n: np.asarray(cols[n]) for n in cols}
+
+
+def _read(path: Path, names: tuple[str, ...]) -> Columns:
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+        return _checked(read_csv(path), names, path)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read: {exc}") from None
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, float) and not np.isfinite(value):
-        return None  # JSON has no NaN/inf
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
-    atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
-
-
-def csv_text(columns: Mapping[str, Any]) -> str:
-    """CSV with a header row; floats with 17 significant digits so values round-trip exactly."""
-    names = list(columns)
-    arrays = [np.asarray(columns[n]) for n in names]
-    n = {len(a) for a in arrays}
-    if len(n) != 1:
-        lengths = {k: len(a) for k, a in zip(names, arrays, strict=True)}
-        raise ValueError(f"columns of unequal length: {lengths}")
-    lines = [",".join(names)]
-    for row in zip(*arrays, strict=True):
-        cells = []
-        for v in row:
-            if isinstance(v, float | np.floating):
-                cells.append(repr(float(v)) if np.isfinite(v) else "nan")
-            else:
-                cells.append(str(v))
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
-
-
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Read a CSV written by :func:`csv_text` into columns (numeric where possible)."""
-    with path.open(encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-        rows = [line.rstrip("\n").split(",") for line in fh if line.strip()]
-    columns: dict[str, np.ndarray] = {}
-    for i, name in enumerate(header):
-        cells = [r[i] for r in rows]
-        try:
-            columns[name] = np.array([float(c) for c in cells])
-        except ValueError:
-            columns[name] = np.array(cells)
-    return columns
-
-
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.SubprocessError):
+def _density(spec: ExperimentSpec | None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    if spec is None:
         return None
-    return out.stdout.strip() or None if out.returncode == 0 else None
+    from fishexp.report import density_grid
+
+    return density_grid(spec)
 
 
-def _versions() -> dict[str, str | None]:
-    from importlib import metadata
+def _axes(ax: Any) -> Any:
+    if ax is not None:
+        return ax
+    import matplotlib.pyplot as plt  # the user's backend: a library never chooses one
 
-    def version(dist: str) -> str | None:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return None
-
-    return {
-        "fishexp": version("fishexp"),
-        "python": platform.python_version(),
-        "casadi": version("casadi"),
-        "numpy": np.__version__,
-    }
+    return plt.subplots(figsize=(10, 4))[1]
 
 
-def _now() -> str:
-    return datetime.now(UTC).astimezone().isoformat(timespec="seconds")
+# ----------------------------------------------------------------------------- plan
+def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> Columns:
+    """``plan.csv`` columns of a solution. Row ``i``'s rates act on ``[t_i, t_{i+1})``; the last
+    row, which starts no interval, carries zero rates."""
+    w_full = np.vstack([w, np.zeros((1, 2))])
+    cols: Columns = {"t": t, "X": z[:, 3], "Y": z[:, 4], "psi": z[:, 5], "vx": z[:, 0],
+                     "vy": z[:, 1], "omega": z[:, 2]}
+    cols.update(both_parametrisations(z[:, 6:8], inputs))
+    cols.update(w1=w_full[:, 0], w2=w_full[:, 1])
+    return {k: np.asarray(cols[k], dtype=float) for k in PLAN_COLUMNS}
 
 
-def default_run_path(name: str, root: Path = RESULTS_ROOT) -> Path:
-    """``results/<YYYYmmdd-HHMMSS>-<name>``; a suffix ``-2``, ``-3``... when the second is taken."""
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = root / f"{stamp}-{name}"
-    n = 2
-    while path.exists():
-        path = root / f"{stamp}-{name}-{n}"
-        n += 1
-    return path
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """An ergodic plan (SPEC §4): ``plan.csv``, ``plan_iterations.csv`` and the ``plan`` metrics.
 
+    ``spec`` is the experiment it was planned for (``None`` when unknown: the plot then has no
+    PDF underneath).
+    """
 
-class RunDirectory:
-    """One run's directory and its ``run.json`` bookkeeping."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = Path(path)
-        self.info: dict[str, Any] = {}
-        self._t0 = 0.0
+    data: Columns
+    iterations: Columns
+    metrics: dict[str, Any]
+    spec: ExperimentSpec | None = None
 
     @classmethod
-    def create(cls, name: str, out: Path | None = None, root: Path = RESULTS_ROOT) -> RunDirectory:
-        """Create a new, empty run directory; an existing ``out`` is refused (InputError)."""
-        path = Path(out) if out is not None else default_run_path(name, root)
-        if path.exists():
-            raise InputError(f"{path}: already exists; fishexp never overwrites a run (choose another --out)")
-        try:
-            path.mkdir(parents=True)
-        except OSError as exc:
-            raise InputError(f"{path}: cannot create the run directory: {exc}") from None
-        return cls(path)
+    def from_solution(cls, solution: PlanSolution, inputs: str, metrics: dict[str, Any],
+                      spec: ExperimentSpec | None = None) -> PlanResult:
+        its: Columns = {k: np.array([h[k] for h in solution.history], dtype=float)
+                        for k in ITERATION_COLUMNS}
+        return cls(plan_columns(solution.t, solution.z, solution.w, inputs), its, dict(metrics), spec)
 
-    # ----------------------------------------------------------------- files
-    def file(self, name: str) -> Path:
-        return self.path / name
+    def columns(self) -> Columns:
+        """The ``plan.csv`` columns, name -> array (copies)."""
+        return {k: v.copy() for k, v in self.data.items()}
 
-    def write_text(self, name: str, text: str) -> Path:
-        atomic_write_text(self.file(name), text)
-        return self.file(name)
+    def write(self, run: RunDirectory) -> None:
+        """``plan.csv``, ``plan_iterations.csv`` and the ``plan`` section of ``metrics.json``."""
+        run.write_csv("plan.csv", self.data)
+        its: dict[str, Any] = dict(self.iterations)
+        its["iteration"] = [int(i) for i in self.iterations["iteration"]]
+        run.write_csv("plan_iterations.csv", its)
+        if self.metrics:
+            run.update_metrics("plan", self.metrics)
 
-    def write_json(self, name: str, data: Mapping[str, Any]) -> Path:
-        atomic_write_json(self.file(name), data)
-        return self.file(name)
+    @classmethod
+    def read(cls, run_dir: Path, metrics: dict[str, Any], spec: ExperimentSpec | None) -> PlanResult:
+        run_dir = Path(run_dir)
+        its_path = run_dir / "plan_iterations.csv"
+        its = _read(its_path, ITERATION_COLUMNS) if its_path.is_file() else {
+            k: np.zeros(0) for k in ITERATION_COLUMNS}
+        return cls(_read(run_dir / "plan.csv", PLAN_COLUMNS), its, dict(metrics), spec)
 
-    def write_csv(self, name: str, columns: Mapping[str, Any]) -> Path:
-        return self.write_text(name, csv_text(columns))
+    def plot(self, ax: Any = None) -> Any:
+        """The plan over the target PDF's contours (paper Fig. 6); returns the Axes."""
+        from fishexp import plots
 
-    def update_metrics(self, section: str, metrics: Mapping[str, Any]) -> None:
-        """Merge one section (``plan``, ``track``...) into ``metrics.json``."""
-        path = self.file("metrics.json")
-        data = json.loads(path.read_text()) if path.exists() else {}
-        data[section] = dict(metrics)
-        self.write_json("metrics.json", data)
+        ax = _axes(ax)
+        plots.draw_plan(ax, self.data, _density(self.spec), self.metrics.get("ergodic_metric"))
+        return ax
 
-    # ----------------------------------------------------------------- status
-    def start(self, command: str, argv: list[str], seed: int | None) -> None:
-        self._t0 = time.perf_counter()
-        self.info = {
-            "status": "running",
-            "command": command,
-            "argv": list(argv),
-            "start_time": _now(),
-            "end_time": None,
-            "wall_time_s": None,
-            "versions": _versions(),
-            "git_commit": _git_commit(),
-            "host": socket.gethostname(),
-            "pid": os.getpid(),
-            "seed": seed,
-            "error": None,
-        }
-        self.write_json("run.json", self.info)
-
-    def finish(self, status: str, error: str | None = None, **extra: Any) -> None:
-        self.info.update(
-            status=status, end_time=_now(), wall_time_s=round(time.perf_counter() - self._t0, 4),
-            error=error, **extra,
-        )
-        self.write_json("run.json", self.info)
-
-    @contextlib.contextmanager
-    def running(self, command: str, argv: list[str], seed: int | None) -> Iterator[RunDirectory]:
-        """Mark the run running, then ok, or failed with the error of any exception that escapes."""
-        self.start(command, argv, seed)
-        try:
-            yield self
-        except BaseException as exc:
-            message = str(exc) or type(exc).__name__
-            if isinstance(exc, KeyboardInterrupt):
-                message = "interrupted"
-            self.finish("failed", f"{type(exc).__name__}: {message}")
-            raise
-        self.finish("ok")
+    def to_pandas(self) -> Any:
+        """``plan.csv`` as a pandas DataFrame (needs pandas)."""
+        return _dataframe(self.data)
 
 
-def read_run_status(path: Path) -> str | None:
-    """The status in ``path/run.json``, or None when it is missing or unreadable."""
+# ----------------------------------------------------------------------------- track
+def track_columns(sol: ClosedLoopSolution) -> Columns:
+    """``track.csv`` columns of a closed-loop solution (one row per plant step)."""
+    x = sol.x
+    cols = {
+        "t": sol.t, "X": x[:, 3], "Y": x[:, 4], "psi": x[:, 5],
+        "vx": x[:, 0], "vy": x[:, 1], "omega": x[:, 2],
+        "alpha0": sol.alpha0, "alpha_a": sol.alpha_a, "u1": sol.u1, "u2": sol.u2,
+        "X_ref": sol.ref[:, 0], "Y_ref": sol.ref[:, 1], "psi_ref": sol.ref[:, 2],
+        "e_X": sol.err[:, 0], "e_Y": sol.err[:, 1], "e_psi": sol.err[:, 2],
+    }
+    return {k: np.asarray(cols[k], dtype=float) for k in TRACK_COLUMNS}
+
+
+def solver_columns(sol: ClosedLoopSolution) -> dict[str, np.ndarray]:
+    """``track_solver.csv`` columns (one row per control step)."""
+    out = {k: np.array([row[k] for row in sol.solver_log]) for k in SOLVER_COLUMNS}
+    out["status"] = np.array([str(row["status"]) for row in sol.solver_log], dtype=str)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """A closed loop against the plant (SPEC §5): ``track.csv``, ``track_solver.csv`` and the
+    ``track`` metrics; ``plan`` is the plan it tracked."""
+
+    data: Columns
+    solver: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    plan: PlanResult | None = None
+    spec: ExperimentSpec | None = None
+
+    @classmethod
+    def from_solution(cls, solution: ClosedLoopSolution, metrics: dict[str, Any],
+                      plan: PlanResult | None = None, spec: ExperimentSpec | None = None) -> TrackResult:
+        return cls(track_columns(solution), solver_columns(solution), dict(metrics), plan, spec)
+
+    def columns(self) -> Columns:
+        """The ``track.csv`` columns, name -> array (copies)."""
+        return {k: v.copy() for k, v in self.data.items()}
+
+    def write(self, run: RunDirectory) -> None:
+        """``track.csv``, ``track_solver.csv`` and the ``track`` section of ``metrics.json``."""
+        run.write_csv("track.csv", self.data)
+        solver: dict[str, Any] = dict(self.solver)
+        for k in ("step", "iterations"):
+            solver[k] = [int(v) for v in self.solver[k]]
+        run.write_csv("track_solver.csv", solver)
+        if self.metrics:
+            run.update_metrics("track", self.metrics)
+
+    @classmethod
+    def read(cls, run_dir: Path, metrics: dict[str, Any], plan: PlanResult | None,
+             spec: ExperimentSpec | None) -> TrackResult:
+        run_dir = Path(run_dir)
+        sp = run_dir / "track_solver.csv"
+        solver = _read(sp, SOLVER_COLUMNS) if sp.is_file() else {k: np.zeros(0) for k in SOLVER_COLUMNS}
+        if "status" in solver:
+            solver["status"] = solver["status"].astype(str)
+        return cls(_read(run_dir / "track.csv", TRACK_COLUMNS), solver, dict(metrics), plan, spec)
+
+    def plot(self, ax: Any = None) -> Any:
+        """Planned versus closed-loop path over the PDF (paper Fig. 7); returns the Axes."""
+        from fishexp import plots
+
+        ax = _axes(ax)
+        plan = self.plan.data if self.plan is not None else None
+        plots.draw_tracking(ax, plan, self.data, _density(self.spec))
+        return ax
+
+    def to_pandas(self) -> Any:
+        """``track.csv`` as a pandas DataFrame (needs pandas)."""
+        return _dataframe(self.data)
+
+
+def _dataframe(cols: Columns) -> Any:
     try:
-        return json.loads((Path(path) / "run.json").read_text()).get("status")
-    except (OSError, ValueError, AttributeError):
-        return None
+        import pandas as pd
+    except ImportError:
+        raise ImportError("to_pandas needs pandas: pip install pandas") from None
+    return pd.DataFrame(cols)
 
 
-def argv_now() -> list[str]:
-    return list(sys.argv)
+# ----------------------------------------------------------------------------- a run directory
+@dataclass(frozen=True, eq=False)
+class RunData:
+    """A run directory read back (:func:`read_run`)."""
+
+    path: Path
+    spec: ExperimentSpec
+    info: dict[str, Any]
+    metrics: dict[str, Any]
+    plan: PlanResult | None = None
+    track: TrackResult | None = None
+    simulation: Columns | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def read_run(path: Path | str) -> RunData:
+    """Read a run directory written by fishexp (the CLI or :func:`fishexp.run`):
+    ``InputError`` when it is not one."""
+    from fishexp.config import load_spec
+
+    path = Path(path)
+    if not (path / "run.json").is_file() or not (path / "config.yaml").is_file():
+        raise InputError(f"{path}: not a run directory (no run.json or config.yaml)")
+    try:
+        info = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        mpath = path / "metrics.json"
+        metrics = json.loads(mpath.read_text(encoding="utf-8")) if mpath.is_file() else {}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read: {exc}") from None
+    spec = load_spec(path / "config.yaml")
+    plan = PlanResult.read(path, metrics.get("plan", {}), spec) if (path / "plan.csv").is_file() else None
+    track = (TrackResult.read(path, metrics.get("track", {}), plan, spec)
+             if (path / "track.csv").is_file() else None)
+    sim = _read(path / "simulation.csv", ("t", "X", "Y")) if (path / "simulation.csv").is_file() else None
+    return RunData(path, spec, info, metrics, plan, track, sim)

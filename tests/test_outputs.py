@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from fishexp.cli import app
 from fishexp.config import load_spec
-from fishexp.results import read_csv
+from fishexp.csvio import read_csv
 from tests.helpers import eq23, plan_reintegration_error, track_reintegration_error
 
 REPO = Path(__file__).resolve().parents[1]

@@ -8,7 +8,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fishexp import build
 from fishexp.ergodic import ErgodicBasis, GaussianPDF
 from fishexp.planning import (
     DirectOptions,
@@ -21,6 +20,7 @@ from fishexp.planning import (
 )
 from fishexp.planning.dynamics import horizon
 from fishexp.planning.problem import objective_parts
+from fishexp.results import plan_columns
 from tests.helpers import fish, plan_reintegration_error, spec_of, u_box
 
 SIZE = (6.0, 2.0)
@@ -56,7 +56,7 @@ def direct(max_iterations: int = 300) -> DirectOptions:
 def reintegration_error(problem: PlanProblem, result: PlanSolution) -> float:
     """Largest position gap between the plan's samples and an accurate re-integration (SPEC §1
     re-written apart from the production model)."""
-    cols = build.plan_columns(result.t, result.z, result.w, problem.inputs)
+    cols = plan_columns(result.t, result.z, result.w, problem.inputs)
     return plan_reintegration_error(cols, spec_of(model={"preset": "paper_literal"},
                                                   plan={"inputs": problem.inputs}))
 

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fishexp.csvio import csv_text, read_csv
 from fishexp.errors import InputError
-from fishexp.results import RunDirectory, csv_text, read_csv, read_run_status
+from fishexp.rundir import RunDirectory, read_run_status
 
 
 def test_run_json_goes_running_then_ok(tmp_path: Path) -> None:

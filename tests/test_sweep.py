@@ -15,8 +15,8 @@ import pytest
 from typer.testing import CliRunner
 
 from fishexp.cli import app
+from fishexp.csvio import read_csv
 from fishexp.errors import InputError
-from fishexp.results import read_csv
 from fishexp.sweep import load_sweep
 
 REPO = Path(__file__).resolve().parents[1]

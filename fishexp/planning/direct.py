@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fishexp import interrupts
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
 from fishexp.planning.options import DirectOptions
@@ -172,6 +173,7 @@ def solve_direct(
                         problem.control_weight.ravel(order="F")])
     recorder.iterates = []
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=p)
+    interrupts.check()  # Ctrl-C inside IPOPT makes it return as a failed solve
     stats = solver.stats()
     xs = np.asarray(sol["x"]).ravel()
     if not np.all(np.isfinite(xs)):

@@ -25,6 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from fishexp import interrupts
 from fishexp.planning import guesses
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
@@ -131,6 +132,7 @@ class _Run:
         except PlanningError as e:
             self.error = e
             self._finish(False, str(e))
+        interrupts.check()  # Ctrl-C inside a QP solve makes it return as a failed solve
 
     def _line_search(
         self, dz: np.ndarray, dw: np.ndarray, dder: float, K: np.ndarray

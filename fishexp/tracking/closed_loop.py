@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from fishexp import interrupts
 from fishexp.model import both_parametrisations, rk4_step, u_to_alpha
 from fishexp.tracking.controller import NMPC
 from fishexp.tracking.options import NmpcOptions
@@ -138,6 +139,7 @@ def simulate_closed_loop(
         psi_meas_prev = float(x_meas[5])
         ref_nodes = reference.pose(tj + delta * np.arange(1, n_h + 1))
         res = nmpc.step(x_meas, p_prev, ref_nodes)
+        interrupts.check()  # Ctrl-C inside the solver makes it return as a failed solve
         consecutive = 0 if res.success else consecutive + 1
         log.append({
             "step": j, "t": tj, "solve_time_s": res.solve_time_s, "iterations": res.iterations,

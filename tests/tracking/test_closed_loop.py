@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fishexp.build import SOLVER_COLUMNS, TRACK_COLUMNS, solver_columns, track_columns
 from fishexp.constraints import InputBox
 from fishexp.jitcache import compiled_library, hash_key
 from fishexp.model import alpha_to_u, rk4_step
+from fishexp.results import SOLVER_COLUMNS, TRACK_COLUMNS, solver_columns, track_columns
 from fishexp.tracking import (
     NMPC,
     ClosedLoopSolution,

@@ -1,0 +1,48 @@
+"""Ctrl-C that survives the C solvers.
+
+CasADi checks for SIGINT inside IPOPT, fatrop and hpipm, stops the solver and *returns* (a failed
+solve with ``KeyboardInterruptException``): the ``KeyboardInterrupt`` never reaches Python, so a
+closed loop would count a failed solve and go on. :func:`catching` installs a SIGINT handler that
+also remembers the request; the planning and tracking loops call :func:`check` after every solve
+and raise ``KeyboardInterrupt`` there. A signal is process-wide, so the request is too (an
+``Event``); outside :func:`catching` (or off the main thread, where no handler can be installed)
+:func:`check` sees only what an installed handler recorded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from types import FrameType
+
+_REQUESTED = threading.Event()
+
+
+def _handler(signum: int, frame: FrameType | None) -> None:
+    _REQUESTED.set()
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def catching() -> Iterator[None]:
+    """Within the block, Ctrl-C raises ``KeyboardInterrupt`` in Python code *and* is remembered
+    for :func:`check` (a no-op off the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, _handler)
+    _REQUESTED.clear()
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _REQUESTED.clear()
+
+
+def check() -> None:
+    """Raise ``KeyboardInterrupt`` if Ctrl-C came while a solver had control."""
+    if _REQUESTED.is_set():
+        _REQUESTED.clear()
+        raise KeyboardInterrupt

@@ -1,0 +1,249 @@
+"""The computations behind the commands and the Python API, with no user interface.
+
+``plan_result`` / ``track_result`` compute (no file is touched); ``plan_run``, ``track_run``,
+``full_run`` and ``simulate_run`` also write a run directory (SPEC §7). Every function builds
+and checks all of its problems before it creates a run directory, so bad input
+(:class:`~fishexp.errors.InputError`) leaves nothing behind; a computation that fails raises
+:class:`~fishexp.errors.ComputationError` after its run directory says ``failed``. Progress and
+messages go to the optional :class:`Hooks`, so the CLI, a sweep worker and a library user all
+run the same code.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ParamSpec, TypeVar
+
+import numpy as np
+
+from fishexp import build, interrupts
+from fishexp.config import ExperimentSpec, dump_spec
+from fishexp.errors import ComputationError, InputError
+from fishexp.results import PlanResult, TrackResult
+from fishexp.rundir import RunDirectory, read_run_status
+
+T = TypeVar("T")
+P = ParamSpec("P")
+
+
+def _interruptible(fn: Callable[P, T]) -> Callable[P, T]:
+    """Ctrl-C stops ``fn`` with ``KeyboardInterrupt`` even inside a solver (:mod:`fishexp.interrupts`)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> T:
+        with interrupts.catching():
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """Where a computation reports as it goes (all optional).
+
+    ``iteration``: each planner iteration's record; ``progress``: ``(done, total)`` control
+    steps of the closed loop; ``warn``: a one-line warning (e.g. a plan that did not converge).
+    """
+
+    iteration: Callable[[dict[str, float]], None] | None = None
+    progress: Callable[[int, int], None] | None = None
+    warn: Callable[[str], None] | None = None
+
+
+NO_HOOKS = Hooks()
+
+
+def _as_input_error(source: str, make: Callable[[], T]) -> T:
+    """Build a computation's problem; its ValueErrors are bad input, reported against ``source``."""
+    try:
+        return make()
+    except ValueError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- computations
+@dataclass(frozen=True, eq=False)
+class _Planning:
+    problem: Any
+    options: Any
+
+
+def _planning(spec: ExperimentSpec, source: str) -> _Planning:
+    return _as_input_error(source, lambda: _Planning(build.plan_problem(spec), build.plan_options(spec)))
+
+
+def _plan(spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult:
+    from fishexp.planning import PlanningError, plan_metrics, solve
+
+    try:
+        solution = solve(planning.problem, planning.options, hooks.iteration)
+    except PlanningError as exc:
+        partial = None
+        if exc.result is not None:  # the last good iterate, kept for diagnosis
+            partial = PlanResult.from_solution(exc.result, planning.problem.inputs, {}, spec)
+        raise ComputationError(f"planning failed: {exc}", partial) from None
+    result = PlanResult.from_solution(solution, planning.problem.inputs,
+                                      plan_metrics(planning.problem, solution), spec)
+    if not solution.converged and hooks.warn is not None:
+        hooks.warn(f"the plan did not converge within {spec.plan.max_iterations} iterations "
+                   f"({solution.message}); written with converged: false")
+    return result
+
+
+@_interruptible
+def plan_result(spec: ExperimentSpec, hooks: Hooks = NO_HOOKS, source: str = "<spec>") -> PlanResult:
+    """The ergodic plan of a spec (SPEC §4); writes nothing."""
+    return _plan(spec, _planning(spec, source), hooks)
+
+
+@dataclass(frozen=True, eq=False)
+class _Tracking:
+    problem: Any
+    options: Any
+    scenario: Any
+
+
+def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
+    return _as_input_error(source, lambda: _Tracking(
+        build.control_problem(spec), build.nmpc_options(spec), build.scenario(spec)))
+
+
+def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
+    from fishexp import tracking as tr
+
+    reference = build.reference_from_plan(plan.data, tracking.problem.inputs)
+    rng = np.random.default_rng(spec.seed)
+    try:
+        solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,
+                                           reference, rng, progress=hooks.progress)
+    except tr.TrackingError as exc:
+        raise ComputationError(f"tracking failed: {exc}") from None
+    basis, phi = build.ergodic_target(spec)
+    metrics = tr.track_metrics(tracking.problem, solution, basis, phi)
+    metrics.update(build_time_s=solution.build_time_s, compile_time_s=solution.compile_time_s)
+    return TrackResult.from_solution(solution, metrics, plan, spec)
+
+
+@_interruptible
+def track_result(spec: ExperimentSpec, plan: PlanResult, hooks: Hooks = NO_HOOKS,
+                 source: str = "<spec>") -> TrackResult:
+    """The closed loop of the spec's NMPC on ``plan`` against the plant (SPEC §5); writes nothing."""
+    return _track(spec, _tracking(spec, source), plan, hooks)
+
+
+# ----------------------------------------------------------------------------- run directories
+def open_run(spec: ExperimentSpec, out: Path | None) -> RunDirectory:
+    """A new run directory holding the resolved spec."""
+    run = RunDirectory.create(spec.name, out)
+    run.write_text("config.yaml", dump_spec(spec))
+    return run
+
+
+def _finish_files(run: RunDirectory) -> None:
+    from fishexp import report
+
+    report.draw(run.path)
+
+
+@_interruptible
+def plan_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hooks = NO_HOOKS,
+             source: str = "<spec>") -> tuple[Path, PlanResult]:
+    """``fishexp plan``: an ergodic plan in a new run directory."""
+    planning = _planning(spec, source)
+    run = open_run(spec, out)
+    with run.running("plan", argv, spec.seed):
+        result = _plan_into(run, spec, planning, hooks)
+        _finish_files(run)
+    return run.path, result
+
+
+def _plan_into(run: RunDirectory, spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult:
+    try:
+        result = _plan(spec, planning, hooks)
+    except ComputationError as exc:
+        if isinstance(exc.partial, PlanResult):
+            exc.partial.write(run)  # run.json will say failed
+        raise
+    result.write(run)
+    return result
+
+
+def read_plan_dir(plan_dir: Path, spec: ExperimentSpec | None = None) -> PlanResult:
+    """The plan of a run directory (``--plan``); InputError unless its run is ok."""
+    plan_dir = Path(plan_dir)
+    if not (plan_dir / "plan.csv").is_file():
+        raise InputError(f"{plan_dir / 'plan.csv'}: no such file (--plan takes the run directory of a plan)")
+    status = read_run_status(plan_dir)
+    if status != "ok":
+        raise InputError(f"{plan_dir}/run.json: status is {status!r}; track only a plan whose run is ok")
+    result = PlanResult.read(plan_dir, {}, spec)
+    if len(result.data["t"]) < 2:
+        raise InputError(f"{plan_dir / 'plan.csv'}: not a plan (fewer than 2 rows)")
+    return result
+
+
+@_interruptible
+def track_run(spec: ExperimentSpec, plan_dir: Path, out: Path | None, argv: list[str],
+              hooks: Hooks = NO_HOOKS, source: str = "<spec>") -> tuple[Path, TrackResult]:
+    """``fishexp track --plan RUN_DIR``: NMPC tracking of a written plan."""
+    plan = read_plan_dir(plan_dir, spec)
+    tracking = _tracking(spec, source)
+    run = open_run(spec, out)
+    with run.running("track", argv, spec.seed):
+        run.write_csv("plan.csv", plan.data)  # the reference, so the run stands on its own
+        result = _track(spec, tracking, plan, hooks)
+        result.write(run)
+        run.info["plan_source"] = str(Path(plan_dir).resolve())
+        _finish_files(run)
+    return run.path, result
+
+
+@_interruptible
+def full_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hooks = NO_HOOKS,
+             source: str = "<spec>", command: str = "run") -> tuple[Path, PlanResult, TrackResult]:
+    """``fishexp run``: plan, then track the plan, in one run directory."""
+    planning = _planning(spec, source)
+    tracking = _tracking(spec, source)
+    run = open_run(spec, out)
+    with run.running(command, argv, spec.seed):
+        plan = _plan_into(run, spec, planning, hooks)
+        track = _track(spec, tracking, plan, hooks)
+        track.write(run)
+        _finish_files(run)
+    return run.path, plan, track
+
+
+@_interruptible
+def simulate_run(spec: ExperimentSpec, out: Path | None, argv: list[str], alpha0_deg: float | None = None,
+                 alpha_a_deg: float | None = None, duration: float | None = None,
+                 dt: float | None = None) -> tuple[Path, dict[str, Any]]:
+    """``fishexp simulate``: the plant from rest under constant inputs (SPEC §6b)."""
+    from fishexp.simulate import simulate_open_loop
+
+    s = spec.plan.initial_state
+    a0 = s.alpha0_deg if alpha0_deg is None else alpha0_deg
+    aa = s.alpha_a_deg if alpha_a_deg is None else alpha_a_deg
+    c = spec.constraints
+    if not c.alpha0_deg[0] <= a0 <= c.alpha0_deg[1]:
+        raise InputError(f"--alpha0-deg {a0}: outside constraints.alpha0_deg {list(c.alpha0_deg)}")
+    if not c.alpha_a_deg[0] <= aa <= c.alpha_a_deg[1]:
+        raise InputError(f"--alpha-a-deg {aa}: outside constraints.alpha_a_deg {list(c.alpha_a_deg)}")
+    duration = spec.track.duration if duration is None else duration
+    # The paper-literal fish is ~156x faster; its velocity time constants are ~0.05 s.
+    dt = dt if dt is not None else (0.05 if spec.model.preset == "corrected" else 0.001)
+    if duration is None or not duration > 0 or not dt > 0 or dt > duration:
+        raise InputError(f"--duration {duration} / --dt {dt}: need 0 < dt <= duration")
+    model = build.plant_model(spec)
+    x0 = np.array([0.0, 0.0, 0.0, s.X, s.Y, s.psi])
+    run = open_run(spec, out)
+    with run.running("simulate", argv, spec.seed):
+        result = simulate_open_loop(model, x0, math.radians(a0), math.radians(aa), duration, dt)
+        run.write_csv("simulation.csv", result.columns())
+        metrics = {"alpha0_deg": a0, "alpha_a_deg": aa, "dt": dt, **result.steady_metrics()}
+        run.update_metrics("simulate", metrics)
+        _finish_files(run)
+    return run.path, metrics

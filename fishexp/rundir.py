@@ -1,0 +1,210 @@
+"""Run directories (SPEC §7): one directory per command, written atomically, never overwritten.
+
+``run.json`` says ``running`` while the command works and ``ok``, ``failed`` or ``interrupted``
+(Ctrl-C) at the end. Every file goes through a temporary file and an atomic rename, so a run
+killed at any moment leaves either the old file or the new one, never half of one; and ``ok``
+is written last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import platform
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator, Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fishexp.csvio import csv_text
+from fishexp.errors import InputError
+
+RESULTS_ROOT = Path("results")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # JSON has no NaN/inf
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def atomic_write_json(path: Path, data: Mapping[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def _versions() -> dict[str, str | None]:
+    from importlib import metadata
+
+    def version(dist: str) -> str | None:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {
+        "fishexp": version("fishexp"),
+        "python": platform.python_version(),
+        "casadi": version("casadi"),
+        "numpy": np.__version__,
+    }
+
+
+def _now() -> str:
+    return datetime.now(UTC).astimezone().isoformat(timespec="seconds")
+
+
+def default_run_path(name: str, root: Path = RESULTS_ROOT) -> Path:
+    """``results/<YYYYmmdd-HHMMSS>-<name>``; a suffix ``-2``, ``-3``... when the second is taken."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = root / f"{stamp}-{name}"
+    n = 2
+    while path.exists():
+        path = root / f"{stamp}-{name}-{n}"
+        n += 1
+    return path
+
+
+class RunDirectory:
+    """One run's directory and its ``run.json`` bookkeeping."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.info: dict[str, Any] = {}
+        self._t0 = 0.0
+
+    @classmethod
+    def create(cls, name: str, out: Path | None = None, root: Path = RESULTS_ROOT) -> RunDirectory:
+        """Create a new, empty run directory; an existing ``out`` is refused (InputError)."""
+        path = Path(out) if out is not None else default_run_path(name, root)
+        if path.exists():
+            raise InputError(f"{path}: already exists; fishexp never overwrites a run (choose another --out)")
+        try:
+            path.mkdir(parents=True)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot create the run directory: {exc}") from None
+        return cls(path)
+
+    # ----------------------------------------------------------------- files
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    def write_text(self, name: str, text: str) -> Path:
+        atomic_write_text(self.file(name), text)
+        return self.file(name)
+
+    def write_json(self, name: str, data: Mapping[str, Any]) -> Path:
+        atomic_write_json(self.file(name), data)
+        return self.file(name)
+
+    def write_csv(self, name: str, columns: Mapping[str, Any]) -> Path:
+        return self.write_text(name, csv_text(columns))
+
+    def write_bytes(self, name: str, data: bytes) -> Path:
+        atomic_write_bytes(self.file(name), data)
+        return self.file(name)
+
+    def update_metrics(self, section: str, metrics: Mapping[str, Any]) -> None:
+        """Merge one section (``plan``, ``track``...) into ``metrics.json``."""
+        path = self.file("metrics.json")
+        data = json.loads(path.read_text()) if path.exists() else {}
+        data[section] = dict(metrics)
+        self.write_json("metrics.json", data)
+
+    # ----------------------------------------------------------------- status
+    def start(self, command: str, argv: list[str], seed: int | None) -> None:
+        self._t0 = time.perf_counter()
+        self.info = {
+            "status": "running",
+            "command": command,
+            "argv": list(argv),
+            "start_time": _now(),
+            "end_time": None,
+            "wall_time_s": None,
+            "versions": _versions(),
+            "git_commit": _git_commit(),
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "seed": seed,
+            "error": None,
+        }
+        self.write_json("run.json", self.info)
+
+    def finish(self, status: str, error: str | None = None, **extra: Any) -> None:
+        self.info.update(
+            status=status, end_time=_now(), wall_time_s=round(time.perf_counter() - self._t0, 4),
+            error=error, **extra,
+        )
+        self.write_json("run.json", self.info)
+
+    @contextlib.contextmanager
+    def running(self, command: str, argv: list[str], seed: int | None) -> Iterator[RunDirectory]:
+        """Mark the run running, then ok; failed with the error of any exception that escapes;
+        interrupted on Ctrl-C (``KeyboardInterrupt``), so that a sweep re-runs it."""
+        self.start(command, argv, seed)
+        try:
+            yield self
+        except KeyboardInterrupt:
+            self.finish("interrupted", "interrupted (Ctrl-C)")
+            raise
+        except BaseException as exc:
+            message = str(exc) or type(exc).__name__
+            self.finish("failed", f"{type(exc).__name__}: {message}")
+            raise
+        self.finish("ok")
+
+
+def read_run_status(path: Path) -> str | None:
+    """The status in ``path/run.json``, or None when it is missing or unreadable."""
+    try:
+        return json.loads((Path(path) / "run.json").read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+

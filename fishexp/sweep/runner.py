@@ -1,0 +1,192 @@
+"""Running a sweep into its directory, resumably (SPEC §7).
+
+Each case writes a full run directory ``cases/<hash>/``; a case whose ``run.json`` says ``ok``
+is complete, because ``ok`` is written last, so re-running a sweep (after ``kill -9`` or Ctrl-C)
+skips exactly the finished cases and starts the others afresh.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+from fishexp.errors import InputError
+from fishexp.rundir import atomic_write_text, read_run_status
+from fishexp.sweep.engines import (
+    dask_client,
+    future_result,
+    interrupt_pool,
+    local_pool,
+    run_case,
+    run_case_in_worker,
+    warm_worker,
+)
+from fishexp.sweep.spec import Case, Sweep
+from fishexp.sweep.summary import flatten, write_summary
+
+Engine = Literal["serial", "pool", "dask"]
+#: How long the running cases get to mark themselves interrupted after Ctrl-C.
+INTERRUPT_GRACE_S = 30.0
+
+
+def prepare_out(sweep: Sweep, out: Path) -> None:
+    """Create the sweep directory or check that it holds the same sweep (to resume it)."""
+    import yaml
+
+    resolved = sweep.resolved()
+    marker = out / "sweep.yaml"
+    if marker.exists():
+        try:
+            previous = yaml.safe_load(marker.read_text())
+        except yaml.YAMLError:
+            previous = None
+        if previous != resolved:
+            raise InputError(f"{out}: holds a different sweep (its sweep.yaml differs); choose another --out")
+    elif out.exists() and any(out.iterdir()):
+        raise InputError(f"{out}: exists and is not a sweep directory; choose another --out")
+    (out / "cases").mkdir(parents=True, exist_ok=True)
+    if not marker.exists():
+        atomic_write_text(marker, yaml.safe_dump(resolved, sort_keys=False))
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+class _Book:
+    """The rows of ``summary.csv`` as cases finish, and the progress counts."""
+
+    def __init__(self, sweep: Sweep, out: Path,
+                 progress: Callable[[int, int, int, int], None] | None) -> None:
+        self.sweep, self.out, self.progress = sweep, out, progress
+        self.rows: dict[str, dict[str, Any]] = {}
+        self.done = self.failed = self.skipped = 0
+
+    def skip(self, case: Case) -> None:
+        metrics = _read_json(self.out / "cases" / case.key / "metrics.json")
+        self.rows[case.key] = {"status": "ok", "flat": flatten(metrics), "error": None, "skipped": True}
+        self.skipped += 1
+
+    def record(self, case: Case, result: dict[str, Any]) -> None:
+        case_dir = self.out / "cases" / case.key
+        status = read_run_status(case_dir) if result["status"] == "ok" else result["status"]
+        status = status if status in ("ok", "interrupted") else "failed"
+        self.rows[case.key] = {
+            "status": status, "flat": flatten(result.get("metrics") or _read_json(case_dir / "metrics.json")),
+            "error": result.get("error") or _read_json(case_dir / "run.json").get("error"),
+            "skipped": False, "wall_time_s": result.get("wall_time_s")}
+        if status == "ok":
+            self.done += 1
+        elif status == "failed":
+            self.failed += 1
+        self.write()
+
+    def write(self) -> None:
+        write_summary(self.out, self.sweep, self.rows)
+        if self.progress is not None:
+            self.progress(self.done, self.failed, self.skipped, len(self.sweep.cases))
+
+
+def run_sweep(
+    sweep: Sweep,
+    out: Path,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int, int, int], None] | None = None,
+    engine: Engine | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Run the sweep's pending cases into ``out``; returns one row per case.
+
+    The engine is Dask when ``scheduler`` is given, else a process pool when ``workers > 1``,
+    else serial in this process; ``engine`` forces one (``"pool"`` with one worker measures the
+    pool's overhead). ``progress(done, failed, skipped, total)`` is called as cases finish.
+    Ctrl-C marks the running cases ``interrupted``, writes the summary and re-raises
+    ``KeyboardInterrupt``; the next run resumes them.
+    """
+    if engine is None:
+        engine = "dask" if scheduler is not None else "pool" if (workers or 1) > 1 else "serial"
+    if engine == "dask" and scheduler is None:
+        raise InputError("the dask engine needs a scheduler address")
+    prepare_out(sweep, out)
+    book = _Book(sweep, out, progress)
+    pending: list[Case] = []
+    for case in sweep.cases:
+        case_dir = out / "cases" / case.key
+        if read_run_status(case_dir) == "ok":
+            book.skip(case)
+            continue
+        if case_dir.exists():  # interrupted or failed earlier: start the case afresh
+            shutil.rmtree(case_dir)
+        pending.append(case)
+    book.write()
+    if pending:
+        run = {"serial": _serial, "pool": _pool, "dask": _dask}[engine]
+        run(book, pending, workers or 1, scheduler)
+    from fishexp import report
+
+    report.draw_sweep(out)
+    return book.rows
+
+
+def _case_dir(book: _Book, case: Case) -> str:
+    return str(book.out / "cases" / case.key)
+
+
+def _serial(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+    command = book.sweep.spec.command
+    for case in pending:
+        try:
+            result = run_case(case.config, command, _case_dir(book, case))
+        except KeyboardInterrupt:
+            book.record(case, {"status": "interrupted", "error": "interrupted (Ctrl-C)"})
+            raise
+        book.record(case, result)
+
+
+def _pool(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+    import concurrent.futures as cf
+
+    command = book.sweep.spec.command
+    pool = local_pool(workers)
+    futures = {pool.submit(run_case_in_worker, c.config, command, _case_dir(book, c)): c for c in pending}
+    recorded: set[Any] = set()
+    try:
+        for future in cf.as_completed(futures):
+            book.record(futures[future], future_result(future))
+            recorded.add(future)
+    except KeyboardInterrupt:
+        interrupt_pool(pool)
+        running = [f for f in futures if f not in recorded and not f.cancelled()]
+        try:
+            for future in cf.as_completed(running, timeout=INTERRUPT_GRACE_S):
+                book.record(futures[future], future_result(future))
+        except cf.TimeoutError:
+            pass  # still running: their run.json says running; a re-run starts them afresh
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+    from dask.distributed import as_completed
+
+    command = book.sweep.spec.command
+    client = dask_client(scheduler or "")
+    try:
+        client.run(warm_worker)
+        futures = {client.submit(run_case_in_worker, c.config, command, _case_dir(book, c), pure=False): c
+                   for c in pending}
+        try:
+            for future in as_completed(futures):
+                book.record(futures[future], future_result(future))
+        except KeyboardInterrupt:
+            client.cancel(list(futures))
+            raise
+    finally:
+        client.close()
