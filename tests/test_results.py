@@ -60,3 +60,20 @@ def test_csv_round_trips_floats_exactly(tmp_path: Path) -> None:
     cols = read_csv(path)
     np.testing.assert_array_equal(cols["x"], x)
     assert list(cols["status"]) == ["ok"] * 7
+
+
+def test_text_with_commas_quotes_and_newlines_round_trips(tmp_path: Path) -> None:
+    status = ['exception: a, b', 'say "hi"', "two\nlines", "Solve_Succeeded"]
+    path = tmp_path / "s.csv"
+    path.write_text(csv_text({"step": [0, 1, 2, 3], "status": status, "cost": [1.5, np.nan, np.inf, -0.0]}))
+    cols = read_csv(path)
+    assert list(cols["status"]) == status
+    np.testing.assert_array_equal(cols["step"], [0, 1, 2, 3])
+    assert np.isnan(cols["cost"][1]) and cols["cost"][2] == np.inf
+
+
+def test_an_interrupted_block_says_interrupted_not_failed(tmp_path: Path) -> None:
+    run = RunDirectory.create("x", tmp_path / "r")
+    with pytest.raises(KeyboardInterrupt), run.running("run", [], seed=0):
+        raise KeyboardInterrupt
+    assert read_run_status(run.path) == "interrupted"

@@ -52,7 +52,15 @@ def run_case(config: dict[str, Any], command: str, case_dir: str, in_worker: boo
         return {"status": "failed", "metrics": {}, "error": error, "wall_time_s": time.perf_counter() - t0}
 
 
+#: Written into the sweep directory on Ctrl-C: a worker that picks up a queued case afterwards
+#: leaves it alone (a pool queues a few cases ahead; cancelling the futures cannot recall them).
+STOP_MARKER = ".interrupted"
+
+
 def run_case_in_worker(config: dict[str, Any], command: str, case_dir: str) -> dict[str, Any]:
+    """:func:`run_case` in a pool or Dask worker; a case queued before Ctrl-C is not started."""
+    if (Path(case_dir).parent.parent / STOP_MARKER).exists():
+        return {"status": "pending", "metrics": {}, "error": None, "wall_time_s": 0.0}
     return run_case(config, command, case_dir, in_worker=True)
 
 
@@ -88,9 +96,10 @@ def local_pool(workers: int) -> Any:
 def interrupt_pool(pool: Any) -> None:
     """Stop a pool after Ctrl-C: drop the queued cases and interrupt the running ones (their
     workers may not have seen the signal when it was sent to this process only)."""
+    # ProcessPoolExecutor exposes no public list of its workers (and drops it on shutdown).
+    procs = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
-    # ProcessPoolExecutor exposes no public list of its workers' pids.
-    for proc in list(getattr(pool, "_processes", {}).values()):
+    for proc in procs:
         try:
             os.kill(proc.pid, signal.SIGINT)
         except (OSError, AttributeError):

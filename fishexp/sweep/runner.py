@@ -16,6 +16,7 @@ from typing import Any, Literal
 from fishexp.errors import InputError
 from fishexp.rundir import atomic_write_text, read_run_status
 from fishexp.sweep.engines import (
+    STOP_MARKER,
     dask_client,
     future_result,
     interrupt_pool,
@@ -48,6 +49,7 @@ def prepare_out(sweep: Sweep, out: Path) -> None:
     elif out.exists() and any(out.iterdir()):
         raise InputError(f"{out}: exists and is not a sweep directory; choose another --out")
     (out / "cases").mkdir(parents=True, exist_ok=True)
+    (out / STOP_MARKER).unlink(missing_ok=True)
     if not marker.exists():
         atomic_write_text(marker, yaml.safe_dump(resolved, sort_keys=False))
 
@@ -75,6 +77,8 @@ class _Book:
 
     def record(self, case: Case, result: dict[str, Any]) -> None:
         case_dir = self.out / "cases" / case.key
+        if result["status"] == "pending":  # queued when Ctrl-C came: never started
+            return
         status = read_run_status(case_dir) if result["status"] == "ok" else result["status"]
         status = status if status in ("ok", "interrupted") else "failed"
         self.rows[case.key] = {
@@ -161,6 +165,7 @@ def _pool(book: _Book, pending: list[Case], workers: int, scheduler: str | None)
             book.record(futures[future], future_result(future))
             recorded.add(future)
     except KeyboardInterrupt:
+        (book.out / STOP_MARKER).touch()
         interrupt_pool(pool)
         running = [f for f in futures if f not in recorded and not f.cancelled()]
         try:
@@ -186,6 +191,7 @@ def _dask(book: _Book, pending: list[Case], workers: int, scheduler: str | None)
             for future in as_completed(futures):
                 book.record(futures[future], future_result(future))
         except KeyboardInterrupt:
+            (book.out / STOP_MARKER).touch()
             client.cancel(list(futures))
             raise
     finally:

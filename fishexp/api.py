@@ -1,0 +1,46 @@
+"""The Python API (SPEC §11): the same code the command line runs.
+
+    spec = fishexp.load_spec("experiments/paper.yaml", overrides=["plan.harmonics=10"])
+    plan = fishexp.plan(spec)             # PlanResult; writes no file
+    track = fishexp.track(spec, plan)     # TrackResult (closed loop against the plant)
+    path = fishexp.run(spec, out="results/mine")   # what `fishexp run` does: a run directory
+    data = fishexp.read_run(path)         # RunData: spec, info, metrics, plan, track
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from fishexp import config, pipeline
+from fishexp.config import ExperimentSpec
+from fishexp.results import PlanResult, RunData, TrackResult, read_run
+
+__all__ = ["PlanResult", "RunData", "TrackResult", "load_spec", "plan", "read_run", "run", "track"]
+
+
+def load_spec(path: str | Path, overrides: Sequence[str] | None = None) -> ExperimentSpec:
+    """Read and validate a spec file; ``overrides`` are ``"key.path=VALUE"`` strings (VALUE is
+    YAML), as ``--set`` takes them. Raises :class:`fishexp.InputError` with one message per
+    problem."""
+    return config.load_spec(path, list(overrides or []))
+
+
+def plan(spec: ExperimentSpec, callback: Callable[[dict[str, float]], None] | None = None) -> PlanResult:
+    """The ergodic plan of ``spec`` (SPEC §4); ``callback`` gets each iteration's record. Writes
+    no file; raises :class:`fishexp.ComputationError` when the planner fails."""
+    return pipeline.plan_result(spec, pipeline.Hooks(iteration=callback))
+
+
+def track(spec: ExperimentSpec, plan: PlanResult,
+          progress: Callable[[int, int], None] | None = None) -> TrackResult:
+    """The closed loop of ``spec``'s NMPC tracking ``plan`` against the plant (SPEC §5);
+    ``progress(done, total)`` after each control step. Writes no file."""
+    return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress))
+
+
+def run(spec: ExperimentSpec, out: str | Path | None = None) -> Path:
+    """What ``fishexp run`` does: plan, track, and write a run directory (``out=None``:
+    ``results/<stamp>-<name>``; an existing ``out`` is refused). Returns its path."""
+    path, _, _ = pipeline.full_run(spec, None if out is None else Path(out), ["fishexp.run"])
+    return path

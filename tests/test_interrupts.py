@@ -1,0 +1,92 @@
+"""Ctrl-C (SIGINT) stops a command or a sweep with exit 130; the interrupted run says
+``interrupted`` (never ``failed``), and a re-run of the sweep resumes it (SPEC §6b, §7)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fishexp.csvio import read_csv
+from tests.test_sweep import smoke_sweep
+
+REPO = Path(__file__).resolve().parents[1]
+FISHEXP = [sys.executable, "-m", "fishexp"]
+
+
+def _status(run_dir: Path) -> str | None:
+    try:
+        return json.loads((run_dir / "run.json").read_text())["status"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _wait(cond, timeout: float = 120.0) -> None:
+    t0 = time.time()
+    while not cond():
+        if time.time() - t0 > timeout:
+            raise TimeoutError("condition not reached")
+        time.sleep(0.05)
+
+
+def _ctrl_c(proc: subprocess.Popen, group: bool = True) -> tuple[int, str]:
+    """What a terminal's Ctrl-C does: SIGINT to the whole process group (``group=False``: to the
+    main process only, as ``kill -INT PID``)."""
+    if group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
+def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [*FISHEXP, "run", str(REPO / "experiments" / "smoke.yaml"), "--set", "track.duration=20",
+         "--out", str(out), "-q"], start_new_session=True, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, text=True)
+    # Wait until the closed loop runs (the plan is written): the signal lands in a solver.
+    _wait(lambda: (out / "plan.csv").is_file() and _status(out) == "running")
+    time.sleep(0.5)
+    code, err = _ctrl_c(proc)
+    assert code == 130, err
+    assert "Traceback" not in err and err.strip().endswith("interrupted")
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "interrupted" and "interrupted" in info["error"]
+    assert not (out / "track.csv").exists()
+
+
+@pytest.mark.parametrize(("workers", "group"), [(1, True), (2, True), (2, False)])
+def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resumes(
+        tmp_path: Path, workers: int, group: bool) -> None:
+    sweep = smoke_sweep(tmp_path)
+    out = tmp_path / "out"
+    cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+    def one_ok_and_one_running() -> bool:
+        states = [_status(d) for d in (out / "cases").glob("*")] if (out / "cases").is_dir() else []
+        return "ok" in states and "running" in states
+
+    _wait(one_ok_and_one_running)
+    code, err = _ctrl_c(proc, group)
+    assert code == 130, err
+    assert "Traceback" not in err
+    states = {d.name: _status(d) for d in (out / "cases").glob("*")}
+    assert "interrupted" in states.values() and "failed" not in states.values()
+    summary = read_csv(out / "summary.csv")
+    assert "interrupted" in set(summary["status"]) and "failed" not in set(summary["status"])
+    finished = [k for k, s in states.items() if s == "ok"]
+    before = {k: (out / "cases" / k / "run.json").stat().st_mtime_ns for k in finished}
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert list(read_csv(out / "summary.csv")["status"]) == ["ok"] * 4
+    assert {k: (out / "cases" / k / "run.json").stat().st_mtime_ns for k in finished} == before
