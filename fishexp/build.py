@@ -9,12 +9,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fishexp.config import ExperimentSpec, GridSpec
+from fishexp.config import ExperimentSpec, GaussianSpec, GridSpec, MixtureSpec
 from fishexp.constraints import InputBox
 from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
-    from fishexp.ergodic import ErgodicBasis, TargetPDF
+    from fishexp.ergodic import ErgodicBasis
+    from fishexp.pdfs import TargetPDF
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
     from fishexp.tracking import ControlProblem, NmpcOptions, Reference, Scenario
 
@@ -64,19 +65,18 @@ def initial_augmented_state(spec: ExperimentSpec) -> np.ndarray:
 
 
 def pdf(spec: ExperimentSpec) -> TargetPDF:
-    """The target PDF object of ``fishexp.ergodic``."""
-    from fishexp import ergodic
+    """The target PDF object (:mod:`fishexp.pdfs`)."""
+    from fishexp import pdfs
 
     p = spec.pdf
-    if p.kind == "gaussian":
-        return ergodic.GaussianPDF(tuple(p.mean), tuple(map(tuple, p.cov)))
-    if p.kind == "mixture":
-        return ergodic.MixturePDF(tuple((c.weight, tuple(c.mean), tuple(map(tuple, c.cov)))
-                                        for c in p.components))
+    if isinstance(p, GaussianSpec):
+        return pdfs.GaussianPDF(p.mean, p.cov)
+    if isinstance(p, MixtureSpec):
+        return pdfs.MixturePDF(tuple((c.weight, c.mean, c.cov) for c in p.components))
     if p.kind == "uniform":
-        return ergodic.UniformPDF()
+        return pdfs.UniformPDF()
     if isinstance(p, GridSpec):
-        return ergodic.GridPDF(p.values())
+        return pdfs.GridPDF(p.values())
     raise ValueError(f"unknown pdf kind {p.kind!r}")
 
 
@@ -84,7 +84,7 @@ def ergodic_target(spec: ExperimentSpec) -> tuple[ErgodicBasis, np.ndarray]:
     """The cosine basis of the spec's domain and the target PDF's coefficients."""
     from fishexp.ergodic import ErgodicBasis
 
-    basis = ErgodicBasis(tuple(spec.domain.size), spec.plan.harmonics)
+    basis = ErgodicBasis(spec.domain.size, spec.plan.harmonics)
     return basis, pdf(spec).coefficients(basis)
 
 

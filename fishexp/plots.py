@@ -21,7 +21,8 @@ Columns = Mapping[str, np.ndarray]
 def _figure(figsize: tuple[float, float]) -> Any:
     from matplotlib.figure import Figure
 
-    return Figure(figsize=figsize)
+    # Constrained layout: tight margins in a single draw (bbox_inches="tight" draws twice).
+    return Figure(figsize=figsize, layout="constrained")
 
 
 def _subplots(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (8, 4), **kw: Any) -> Any:
@@ -36,7 +37,7 @@ def save(fig: Any, path: Path) -> Path:
     from fishexp.rundir import atomic_write_bytes
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110)
     atomic_write_bytes(path, buf.getvalue())
     return path
 

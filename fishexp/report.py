@@ -25,15 +25,16 @@ def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.nda
 
 def _bounds(spec: ExperimentSpec) -> dict[str, tuple[float, float]]:
     c = spec.constraints
-    return {"alpha0": tuple(np.radians(c.alpha0_deg)), "alpha_a": tuple(np.radians(c.alpha_a_deg)),
-            "u1": tuple(c.u1), "u2": tuple(c.u2)}
+    a0, aa = np.radians(c.alpha0_deg), np.radians(c.alpha_a_deg)
+    return {"alpha0": (float(a0[0]), float(a0[1])), "alpha_a": (float(aa[0]), float(aa[1])),
+            "u1": c.u1, "u2": c.u2}
 
 
 def _rate_bounds(spec: ExperimentSpec, inputs: str) -> dict[str, tuple[float, float]]:
     c = spec.constraints
     if inputs == "alpha":
         return {"w1": (-c.rate, c.rate), "w2": (-c.rate, c.rate)}
-    return {"w1": tuple(c.du1), "w2": tuple(c.du2)}
+    return {"w1": c.du1, "w2": c.du2}
 
 
 def _rate_label(inputs: str) -> str:
@@ -43,7 +44,7 @@ def _rate_label(inputs: str) -> str:
 def _applied_rates(spec: ExperimentSpec, track: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Changes of the held inputs between control updates divided by delta (the rate limit's
     quantity), one value per control period."""
-    step = max(1, round(spec.track.sample_time / spec.track.sim_dt))
+    step = max(1, round(spec.track.sample_time / (spec.track.sim_dt or spec.track.sample_time / 20)))
     cols = ("alpha0", "alpha_a") if spec.track.inputs == "alpha" else ("u1", "u2")
     held = {c: track[c][:-1:step] for c in cols}
     t = track["t"][:-1:step]

@@ -19,7 +19,7 @@ import numpy as np
 
 from fishexp.csvio import read_csv
 from fishexp.errors import InputError
-from fishexp.model import both_parametrisations
+from fishexp.model import Inputs, both_parametrisations
 
 if TYPE_CHECKING:
     from fishexp.config import ExperimentSpec
@@ -73,7 +73,7 @@ def _axes(ax: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------- plan
-def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: str) -> Columns:
+def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: Inputs) -> Columns:
     """``plan.csv`` columns of a solution. Row ``i``'s rates act on ``[t_i, t_{i+1})``; the last
     row, which starts no interval, carries zero rates."""
     w_full = np.vstack([w, np.zeros((1, 2))])
@@ -98,7 +98,7 @@ class PlanResult:
     spec: ExperimentSpec | None = None
 
     @classmethod
-    def from_solution(cls, solution: PlanSolution, inputs: str, metrics: dict[str, Any],
+    def from_solution(cls, solution: PlanSolution, inputs: Inputs, metrics: dict[str, Any],
                       spec: ExperimentSpec | None = None) -> PlanResult:
         its: Columns = {k: np.array([h[k] for h in solution.history], dtype=float)
                         for k in ITERATION_COLUMNS}
@@ -215,7 +215,7 @@ class TrackResult:
 
 def _dataframe(cols: Columns) -> Any:
     try:
-        import pandas as pd
+        import pandas as pd  # type: ignore[import-untyped]
     except ImportError:
         raise ImportError("to_pandas needs pandas: pip install pandas") from None
     return pd.DataFrame(cols)

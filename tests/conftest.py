@@ -1,4 +1,4 @@
-"""Shared test fixtures."""
+"""Shared fixtures; the shared helper functions are in ``tests/helpers.py``."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-EXPERIMENTS = REPO / "experiments"
+from tests.helpers import EXPERIMENTS
 
 # One BLAS thread: the machines are 2 cores, and tests run side by side with their own work.
 os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,9 @@ from fishexp.constraints import InputBox
 from fishexp.model import FishModel
 
 Columns = Mapping[str, np.ndarray]
+
+REPO = Path(__file__).resolve().parents[1]
+EXPERIMENTS = REPO / "experiments"
 
 
 def spec_of(**sections: Any) -> ExperimentSpec:

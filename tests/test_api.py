@@ -16,8 +16,7 @@ from typer.testing import CliRunner
 import fishexp
 from fishexp.cli import app
 from fishexp.csvio import read_csv
-
-REPO = Path(__file__).resolve().parents[1]
+from tests.helpers import REPO
 
 
 def _readme_example() -> str:

@@ -15,15 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from fishexp.ergodic import (
-    ErgodicBasis,
-    GaussianPDF,
-    GridPDF,
-    MixturePDF,
-    UniformPDF,
-    ergodic_metric,
-    trapezoid_weights,
-)
+from fishexp.ergodic import ErgodicBasis, ergodic_metric, trapezoid_weights
+from fishexp.pdfs import GaussianPDF, GridPDF, MixturePDF, UniformPDF
 
 SIZE = (6.0, 2.0)
 PAPER_MEAN = (3.0, 1.0)

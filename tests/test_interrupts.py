@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 
 from fishexp.csvio import read_csv
-from tests.test_sweep import smoke_sweep
+from tests.helpers import REPO
+from tests.sweep.test_sweep import smoke_sweep
 
-REPO = Path(__file__).resolve().parents[1]
 FISHEXP = [sys.executable, "-m", "fishexp"]
 
 
@@ -66,7 +66,9 @@ def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> N
 @pytest.mark.parametrize(("workers", "group"), [(1, True), (2, True), (2, False)])
 def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resumes(
         tmp_path: Path, workers: int, group: bool) -> None:
-    sweep = smoke_sweep(tmp_path)
+    # Four small cases (a few planner iterations, one second of closed loop).
+    sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
+                                  "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
     out = tmp_path / "out"
     cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,

@@ -15,9 +15,8 @@ from typer.testing import CliRunner
 from fishexp.cli import app
 from fishexp.config import load_spec
 from fishexp.csvio import read_csv
-from tests.helpers import eq23, plan_reintegration_error, track_reintegration_error
+from tests.helpers import REPO, eq23, plan_reintegration_error, track_reintegration_error
 
-REPO = Path(__file__).resolve().parents[1]
 runner = CliRunner()
 
 SMALL_PHYSICAL = [

@@ -36,11 +36,16 @@ class ExperimentSpec(Spec):
         model = data.get("model") if isinstance(data.get("model"), Mapping) else {}
         preset = model.get("preset", "corrected")
         default_inputs = "u" if preset == "paper_literal" else "alpha"
-        plan = dict(data["plan"]) if isinstance(data.get("plan"), Mapping) else {}
-        if plan.get("inputs") is None:
+        # A section that is not a mapping is left as it is, for its validator to report.
+        if data.get("plan") is not None and not isinstance(data["plan"], Mapping):
+            return data
+        if data.get("track") is not None and not isinstance(data["track"], Mapping):
+            return data
+        plan = dict(data.get("plan") or {})
+        if plan.get("inputs") is None:  # the field's own default is the corrected preset's
             plan["inputs"] = default_inputs
         data["plan"] = plan
-        track = dict(data["track"]) if isinstance(data.get("track"), Mapping) else {}
+        track = dict(data.get("track") or {})
         if track.get("inputs") is None:
             track["inputs"] = plan["inputs"]
         # State the time defaults explicitly, so config.yaml says what ran. Raw values that are

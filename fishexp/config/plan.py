@@ -24,8 +24,8 @@ class InitialStateSpec(Spec):
 class PlanSpec(Spec):
     method: Literal["pto", "direct"] = Field("pto", description="pto (paper) or direct (IPOPT)")
     descent: Literal["newton", "riccati"] = Field("newton", description="PTO descent metric")
-    inputs: Literal["alpha", "u"] | None = Field(
-        None, description="input parametrisation (default: alpha for corrected, u for paper_literal)"
+    inputs: Literal["alpha", "u"] = Field(
+        "alpha", description="input parametrisation (default: alpha for corrected, u for paper_literal)"
     )
     horizon: float = Field(5.0, gt=0, description="planning horizon T [s]")
     dt: float = Field(0.1, gt=0, description="sample interval [s]; must divide the horizon")

@@ -54,7 +54,7 @@ class NoiseSpec(Spec):
 
 
 class TrackSpec(Spec):
-    inputs: Literal["alpha", "u"] | None = Field(None, description="default: as the plan")
+    inputs: Literal["alpha", "u"] = Field("alpha", description="input parametrisation (default: as the plan)")
     horizon: float = Field(15.0, gt=0, description="prediction horizon Tp [s]")
     control_horizon: float | None = Field(None, gt=0, description="Tc <= Tp [s]; default Tp")
     sample_time: float = Field(1.0, gt=0, description="control period delta [s]")

@@ -27,12 +27,12 @@ class BufferedFunction:
         for i in range(f.n_in()):
             if not f.sparsity_in(i).is_dense():
                 raise ValueError(f"{f.name()}: input {i} is not dense")
-            self.buf.set_arg(i, memoryview(self.args[i]))
+            self.buf.set_arg(i, self.args[i].data)
         self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
         self.shape_out: list[tuple[int, int]] = []
         self.index_out: list[np.ndarray | None] = []
         for i in range(f.n_out()):
-            self.buf.set_res(i, memoryview(self.res[i]))
+            self.buf.set_res(i, self.res[i].data)
             sp = f.sparsity_out(i)
             self.shape_out.append((sp.size1(), sp.size2()))
             if sp.is_dense():

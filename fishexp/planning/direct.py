@@ -71,7 +71,7 @@ def _iterate_recorder(nx: int, ng: int, npar: int) -> Any:
                 return ca.Sparsity.dense(npar, 1)
             return ca.Sparsity(0, 0)
 
-        def eval(self, arg: list[Any]) -> list[Any]:
+        def eval(self, arg: Any) -> list[Any]:
             self.iterates.append(np.asarray(arg[0]).ravel().copy())
             return [0]
 

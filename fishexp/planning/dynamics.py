@@ -51,7 +51,7 @@ def _compiled(key: tuple[Any, ...], funcs: list[Any]) -> tuple[list[Any] | None,
             cg.generate(str(path.parent) + os.sep)
 
         lib, seconds = compiled_library(
-            default_cache_dir(), hash_key("planner-step", key, ca.__version__), "plan_step", generate
+            default_cache_dir(), hash_key("planner-step", key, ca.CasadiMeta.version()), "plan_step", generate
         )
         return [ca.external(f.name(), str(lib)) for f in funcs], seconds
     except Exception:  # any failure to compile means: run in the VM

@@ -109,6 +109,8 @@ class _Run:
         self, A: np.ndarray, B: np.ndarray, K: np.ndarray, d: Derivatives
     ) -> tuple[np.ndarray, np.ndarray, float]:
         ctx, opts, n = self.ctx, self.ctx.options, self.ctx.n
+        if d.hess_gn is None or d.hess_blocks is None:
+            raise PlanningError("pto: the newton descent needs the ergodic Hessian")
         check_finite("pto ergodic Hessian", d.hess_gn, d.hess_blocks)
         # Positive definite by construction: the LM term goes straight into the system.
         lm_z = np.zeros(8)

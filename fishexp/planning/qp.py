@@ -7,6 +7,8 @@ the direction leaves the projection only second-order deviations to absorb.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from fishexp.planning.options import PtoOptions
@@ -26,18 +28,20 @@ class BufferedQP:
         import casadi as ca
 
         sp = {"h": ca.Sparsity.diag(nv), "a": ca.Sparsity.dense(nc, nv)}
+        # (casadi's stubs misdescribe FunctionBuffer.set_arg/set_res: the buffer carries its size)
         self.f = ca.conic("pto_direction", "daqp", sp, {"error_on_fail": False})
         self.nv, self.nc = nv, nc
-        self.buf, self.eval = self.f.buffer()
+        buffer: tuple[Any, Any] = self.f.buffer()
+        self.buf, self.eval = buffer
         self.arg = {n: np.zeros(self.f.nnz_in(i)) for i, n in enumerate(self.f.name_in())}
         self.arg["h"][:] = 1.0
         self.arg["lbx"][:] = -np.inf  # no simple bounds
         self.arg["ubx"][:] = np.inf
         for i, n in enumerate(self.f.name_in()):
-            self.buf.set_arg(i, memoryview(self.arg[n]))
+            self.buf.set_arg(i, self.arg[n].data)
         self.res = {n: np.zeros(self.f.nnz_out(i)) for i, n in enumerate(self.f.name_out())}
         for i, n in enumerate(self.f.name_out()):
-            self.buf.set_res(i, memoryview(self.res[n]))
+            self.buf.set_res(i, self.res[n].data)
 
     def __call__(self, g: np.ndarray, C: np.ndarray, lba: np.ndarray, uba: np.ndarray) -> np.ndarray | None:
         """The solution (``C`` has at most ``nc`` rows; the rest are padded free), or ``None``

@@ -136,8 +136,9 @@ def load_sweep(path: Path | str) -> Sweep:
             except InputError as exc:
                 for problem in exc.problems:
                     bad_key = problem.split(": ")[1] if problem.count(": ") >= 2 else ""
-                    section = "grid" if bad_key in spec.grid else "zip" if bad_key in spec.zip_ else None
-                    if section is not None:
+                    owner = "grid" if bad_key in spec.grid else "zip" if bad_key in spec.zip_ else None
+                    if owner is not None:
+                        section = owner
                         line = lines.get((section, bad_key), 1)
                         message = problem.split(": ", 2)[2]
                         problems.append(

@@ -45,7 +45,7 @@ def jit_key(problem: ControlProblem, options: NmpcOptions) -> str:
     """Hash of everything the generated code depends on: the on-disk JIT cache key."""
     import casadi as ca
 
-    return hash_key(FORMULATION_VERSION, problem, options.codegen_key(), ca.__version__)
+    return hash_key(FORMULATION_VERSION, problem, options.codegen_key(), ca.CasadiMeta.version())
 
 
 SolveOut = tuple[np.ndarray, dict[str, np.ndarray], bool, str, int, float]

@@ -10,7 +10,7 @@ from fishexp.planning.condensing import closed_loop_sensitivities, newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights
 from fishexp.planning.problem import derivatives
-from tests.test_planner import paper_like, pto
+from tests.planning.test_pto import paper_like, pto
 
 
 def _system(n_horizon: float) -> tuple:

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fishexp.ergodic import ErgodicBasis, GaussianPDF
+from fishexp.ergodic import ErgodicBasis
+from fishexp.pdfs import GaussianPDF
 from fishexp.planning import (
     DirectOptions,
     PlanningError,

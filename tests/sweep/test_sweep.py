@@ -18,8 +18,8 @@ from fishexp.cli import app
 from fishexp.csvio import read_csv
 from fishexp.errors import InputError
 from fishexp.sweep import load_sweep
+from tests.helpers import REPO
 
-REPO = Path(__file__).resolve().parents[1]
 FISHEXP = [sys.executable, "-m", "fishexp"]
 runner = CliRunner()
 
