@@ -1,6 +1,6 @@
 """The fishexp tracking problem written in do-mpc, closed on fishexp's plant.
 
-Same problem as :mod:`fishexp.nmpc` (SPEC §5), as close as do-mpc allows:
+Same problem as :mod:`fishexp.tracking` (SPEC §5), as close as do-mpc allows:
 
 * model: a do-mpc **discrete** model (CasADi SX) whose update is ``substeps`` RK4 steps over
   ``delta`` of the controller's ``FishModel.rhs(x, alpha0, alpha_a)`` (the simplified model),
