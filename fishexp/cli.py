@@ -22,7 +22,7 @@ app = typer.Typer(
     name="fishexp",
     help="Ergodic exploration planning and NMPC tracking for tail-actuated robotic fish.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode="rich",
 )
@@ -189,6 +189,18 @@ def show(
 
 
 RunDirArg = Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)]
+
+
+@app.command()
+def compare(
+    run_dirs: Annotated[list[Path], typer.Argument(help="Two or more run directories.", show_default=False)],
+    out: OutOpt = None,
+) -> None:
+    """Runs side by side: metrics with differences, differing config keys, overlaid paths."""
+    from fishexp import commands
+
+    path = _guard(lambda: commands.compare(run_dirs, out, sys.argv))
+    typer.echo(f"results in {path}")
 
 
 @app.command()

@@ -145,6 +145,7 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
     from rich.table import Table
 
     from fishexp.csvio import read_csv
+    from fishexp.report.formatting import format_value, metric_rows
 
     run_dir = Path(run_dir)
     # Piped output (files, grep, tests) gets wide lines rather than folded headers.
@@ -172,7 +173,7 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
         for n in names:
             table.add_column(n, overflow="fold")
         for i in order:
-            table.add_row(*(_fmt(cols[n][i]) for n in names))
+            table.add_row(*(format_value(cols[n][i]) for n in names))
         console.print(table)
         return
     if not (run_dir / "run.json").is_file():
@@ -182,27 +183,50 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
                   f"{info.get('wall_time_s')} s){' - ' + info['error'] if info.get('error') else ''}")
     metrics_path = run_dir / "metrics.json"
     if metrics_path.is_file():
-        metrics = json.loads(metrics_path.read_text())
         table = Table("metric", "value")
-        for section, values in metrics.items():
-            for key, value in values.items():
-                table.add_row(f"{section}.{key}", _fmt(value))
+        for name, value in metric_rows(json.loads(metrics_path.read_text())):
+            table.add_row(name, format_value(value))
         console.print(table)
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, float | np.floating):
-        return f"{value:.6g}"
-    return str(value)
+def compare(dirs: list[Path], out: Path | None, argv: list[str]) -> Path:
+    """``fishexp compare``: print the runs' metrics side by side and write the comparison."""
+    import sys
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from fishexp.report.compare import comparison_rows
+
+    path, cmp = pipeline.compare_run(list(dirs), out, argv)
+    console = Console() if sys.stdout.isatty() else Console(width=250)
+    header, rows = comparison_rows(cmp)
+    table = Table(*header, title="metrics")
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
+    if cmp.config:
+        diff = Table("config key", *cmp.names, title="config keys that differ")
+        for key, values in cmp.config.items():
+            diff.add_row(key, *(str(v) for v in values))
+        console.print(diff)
+    else:
+        console.print("the resolved configs are identical")
+    return path
 
 
 def plot(run_dir: Path) -> list[Path]:
-    """Re-draw a run's or a sweep's figures from its files."""
+    """Re-draw a run's or a sweep's figures and its ``report.html`` from its files."""
     from fishexp import report
 
     run_dir = Path(run_dir)
     if (run_dir / "sweep.yaml").is_file():
-        return report.draw_sweep(run_dir)
-    if not (run_dir / "config.yaml").is_file():
-        raise InputError(f"{run_dir}: not a run or sweep directory (no config.yaml or sweep.yaml)")
-    return report.draw(run_dir)
+        files = report.draw_sweep(run_dir)
+        report.write_sweep_report(run_dir)
+        return files
+    if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
+        raise InputError(f"{run_dir}: not a run or sweep directory "
+                         "(no config.yaml and run.json, or sweep.yaml)")
+    files = report.draw(run_dir)
+    report.write_run_report(run_dir)
+    return files

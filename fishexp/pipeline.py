@@ -144,9 +144,23 @@ def open_run(spec: ExperimentSpec, out: Path | None) -> RunDirectory:
 
 
 def _finish_files(run: RunDirectory) -> None:
+    """The figures (and animations) of a run, drawn from its files."""
     from fishexp import report
 
     report.draw(run.path)
+
+
+def _report(run: RunDirectory) -> Callable[[dict[str, Any]], None]:
+    """Writes ``report.html`` with the run's final ``run.json`` contents."""
+
+    def write(info: dict[str, Any]) -> None:
+        from fishexp import report
+
+        if info["status"] != "ok":  # the figures of what the run reached (e.g. the plan)
+            report.draw(run.path)
+        report.write_run_report(run.path, info)
+
+    return write
 
 
 @_interruptible
@@ -155,7 +169,7 @@ def plan_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hoo
     """``fishexp plan``: an ergodic plan in a new run directory."""
     planning = _planning(spec, source)
     run = open_run(spec, out)
-    with run.running("plan", argv, spec.seed):
+    with run.running("plan", argv, spec.seed, _report(run)):
         result = _plan_into(run, spec, planning, hooks)
         _finish_files(run)
     return run.path, result
@@ -193,7 +207,7 @@ def track_run(spec: ExperimentSpec, plan_dir: Path, out: Path | None, argv: list
     plan = read_plan_dir(plan_dir, spec)
     tracking = _tracking(spec, source)
     run = open_run(spec, out)
-    with run.running("track", argv, spec.seed):
+    with run.running("track", argv, spec.seed, _report(run)):
         run.write_csv("plan.csv", plan.data)  # the reference, so the run stands on its own
         result = _track(spec, tracking, plan, hooks)
         result.write(run)
@@ -209,12 +223,28 @@ def full_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hoo
     planning = _planning(spec, source)
     tracking = _tracking(spec, source)
     run = open_run(spec, out)
-    with run.running(command, argv, spec.seed):
+    with run.running(command, argv, spec.seed, _report(run)):
         plan = _plan_into(run, spec, planning, hooks)
         track = _track(spec, tracking, plan, hooks)
         track.write(run)
         _finish_files(run)
     return run.path, plan, track
+
+
+def compare_run(dirs: list[Path], out: Path | None, argv: list[str]) -> tuple[Path, Any]:
+    """``fishexp compare``: the runs side by side, in a new directory (``results/<stamp>-compare``
+    by default) holding ``compare.csv``, ``figures/compare.png``, ``report.html`` and ``run.json``."""
+    from fishexp import plots
+    from fishexp.report import compare
+
+    cmp = compare.compare_runs(dirs)
+    run = RunDirectory.create("compare", out)
+    with run.running("compare", argv, None):
+        run.info["runs"] = [str(p.resolve()) for p in cmp.runs]
+        run.write_csv("compare.csv", compare.comparison_csv_columns(cmp))
+        png = plots.save(compare.compare_figure(cmp), run.file("figures/compare.png"))
+        run.write_text("report.html", compare.compare_report_html(cmp, png, run.path))
+    return run.path, cmp
 
 
 @_interruptible
@@ -240,7 +270,7 @@ def simulate_run(spec: ExperimentSpec, out: Path | None, argv: list[str], alpha0
     model = build.plant_model(spec)
     x0 = np.array([0.0, 0.0, 0.0, s.X, s.Y, s.psi])
     run = open_run(spec, out)
-    with run.running("simulate", argv, spec.seed):
+    with run.running("simulate", argv, spec.seed, _report(run)):
         result = simulate_open_loop(model, x0, math.radians(a0), math.radians(aa), duration, dt)
         run.write_csv("simulation.csv", result.columns())
         metrics = {"alpha0_deg": a0, "alpha_a_deg": aa, "dt": dt, **result.steady_metrics()}

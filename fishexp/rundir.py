@@ -16,7 +16,7 @@ import socket
 import subprocess
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,7 @@ from fishexp.csvio import csv_text
 from fishexp.errors import InputError
 
 RESULTS_ROOT = Path("results")
+FILE_MODE = 0o644
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -34,6 +35,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, FILE_MODE)  # mkstemp makes it private; results are meant to be shared
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -177,28 +179,40 @@ class RunDirectory:
         }
         self.write_json("run.json", self.info)
 
-    def finish(self, status: str, error: str | None = None, **extra: Any) -> None:
-        self.info.update(
-            status=status, end_time=_now(), wall_time_s=round(time.perf_counter() - self._t0, 4),
-            error=error, **extra,
-        )
+    def finish(self, status: str, error: str | None = None,
+               before: Callable[[dict[str, Any]], None] | None = None) -> None:
+        """Record how the run ended. ``before(info)`` runs with the final ``run.json`` contents
+        just before it is written (the report needs them; ``ok`` must stay the last write). An
+        exception in ``before`` turns an ``ok`` run into a failed one."""
+        self.info.update(status=status, end_time=_now(),
+                         wall_time_s=round(time.perf_counter() - self._t0, 4), error=error)
+        if before is not None:
+            try:
+                before(dict(self.info))
+            except Exception as exc:
+                if status == "ok":
+                    self.info.update(status="failed", error=f"writing the report failed: {exc}")
+                    self.write_json("run.json", self.info)
+                    raise
         self.write_json("run.json", self.info)
 
     @contextlib.contextmanager
-    def running(self, command: str, argv: list[str], seed: int | None) -> Iterator[RunDirectory]:
+    def running(self, command: str, argv: list[str], seed: int | None,
+                before_finish: Callable[[dict[str, Any]], None] | None = None) -> Iterator[RunDirectory]:
         """Mark the run running, then ok; failed with the error of any exception that escapes;
-        interrupted on Ctrl-C (``KeyboardInterrupt``), so that a sweep re-runs it."""
+        interrupted on Ctrl-C (``KeyboardInterrupt``), so that a sweep re-runs it.
+        ``before_finish`` (e.g. the report writer) runs with the final ``run.json`` contents."""
         self.start(command, argv, seed)
         try:
             yield self
         except KeyboardInterrupt:
-            self.finish("interrupted", "interrupted (Ctrl-C)")
+            self.finish("interrupted", "interrupted (Ctrl-C)", before_finish)
             raise
         except BaseException as exc:
             message = str(exc) or type(exc).__name__
-            self.finish("failed", f"{type(exc).__name__}: {message}")
+            self.finish("failed", f"{type(exc).__name__}: {message}", before_finish)
             raise
-        self.finish("ok")
+        self.finish("ok", before=before_finish)
 
 
 def read_run_status(path: Path) -> str | None:

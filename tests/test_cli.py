@@ -126,3 +126,24 @@ def test_a_tracking_failure_exits_1_and_keeps_the_plan(experiments: Path, tmp_pa
 def test_track_refuses_a_failed_or_missing_plan(experiments: Path, tmp_path: Path) -> None:
     result = runner.invoke(app, ["track", str(experiments / "smoke.yaml"), "--plan", str(tmp_path / "nope")])
     assert result.exit_code == 2 and "no such file" in result.stderr
+
+
+def test_shell_completion_completes_commands_and_leaves_paths_to_the_shell() -> None:
+    import os
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("fishexp")  # the console script: completion keys on its name
+    if not exe.exists():
+        pytest.skip("the fishexp console script is not installed next to this interpreter")
+
+    def complete(words: str, cword: int) -> list[str]:
+        env = {**os.environ, "COMP_WORDS": words, "COMP_CWORD": str(cword),
+               "_FISHEXP_COMPLETE": "complete_bash"}
+        return subprocess.run([str(exe)], env=env, capture_output=True, text=True).stdout.split()
+
+    assert complete("fishexp ru", 1) == ["run"]
+    assert "--set" in complete("fishexp run --s", 2)
+    # A spec or run directory argument: no candidates of fishexp's own, so bash's
+    # `complete -o default` completes file names.
+    assert complete("fishexp run exp", 2) == []

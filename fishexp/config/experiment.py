@@ -15,6 +15,13 @@ from fishexp.config.plan import PlanSpec
 from fishexp.config.track import TrackSpec
 
 
+class ReportSpec(Spec):
+    """What a run directory's report holds beyond its figures (SPEC §6 ``report.*``)."""
+
+    animation: bool = Field(True, description="draw figures/tracking.gif and figures/explore.gif "
+                            "(matplotlib animation, Pillow writer)")
+
+
 class ExperimentSpec(Spec):
     name: str = Field("experiment", pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
                       description="run name, used in the result directory's name")
@@ -25,6 +32,7 @@ class ExperimentSpec(Spec):
     constraints: ConstraintsSpec = Field(default_factory=ConstraintsSpec)
     plan: PlanSpec = Field(default_factory=PlanSpec)
     track: TrackSpec = Field(default_factory=TrackSpec)
+    report: ReportSpec = Field(default_factory=ReportSpec)
 
     @model_validator(mode="before")
     @classmethod

@@ -129,12 +129,15 @@ def run_sweep(
             shutil.rmtree(case_dir)
         pending.append(case)
     book.write()
-    if pending:
-        run = {"serial": _serial, "pool": _pool, "dask": _dask}[engine]
-        run(book, pending, workers or 1, scheduler)
-    from fishexp import report
+    try:
+        if pending:
+            run = {"serial": _serial, "pool": _pool, "dask": _dask}[engine]
+            run(book, pending, workers or 1, scheduler)
+    finally:  # also after Ctrl-C: the page shows what ran
+        from fishexp import report
 
-    report.draw_sweep(out)
+        report.draw_sweep(out)
+        report.write_sweep_report(out)
     return book.rows
 
 

@@ -95,6 +95,11 @@ def draw(run_dir: Path) -> list[Path]:
         if (run_dir / "track_solver.csv").exists():
             solver = read_csv(run_dir / "track_solver.csv")
             written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))
+        if spec.report.animation:
+            from fishexp.report.animation import write_tracking_animation
+
+            written.append(write_tracking_animation(out / "tracking.gif", plan, track, (xg, yg, dens),
+                                                    spec.domain.size))
     return written
 
 

@@ -1,0 +1,141 @@
+"""``fishexp compare``: runs side by side (SPEC §6b) — their metrics with the differences to the
+first run, the keys of their resolved configs that differ, and one figure overlaying their paths
+and error curves. Everything is read from the run directories."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from fishexp import plots
+from fishexp.csvio import read_csv
+from fishexp.errors import InputError
+from fishexp.report import html as h
+from fishexp.report.formatting import format_value, metric_rows
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Runs side by side: ``metrics[name] = [value per run]``, ``config[key] = [value per run]``
+    (only the keys whose values differ)."""
+
+    runs: tuple[Path, ...]
+    names: tuple[str, ...]
+    metrics: dict[str, list[Any]]
+    config: dict[str, list[Any]]
+    info: tuple[dict[str, Any], ...]
+
+    def differences(self, name: str) -> list[float | None]:
+        """``value - first value`` for every run after the first (``None`` where not numeric)."""
+        values = self.metrics[name]
+        first = values[0]
+        out: list[float | None] = []
+        for v in values[1:]:
+            num = all(isinstance(x, int | float) and not isinstance(x, bool) for x in (first, v))
+            out.append(float(v) - float(first) if num else None)
+        return out
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: data}
+
+
+def compare_runs(dirs: list[Path]) -> Comparison:
+    """Read the runs; InputError when fewer than two or one is not a run directory."""
+    if len(dirs) < 2:
+        raise InputError(f"compare needs at least two run directories, got {len(dirs)}")
+    paths = tuple(Path(d) for d in dirs)
+    infos, metrics, configs = [], [], []
+    for p in paths:
+        if not (p / "run.json").is_file() or not (p / "config.yaml").is_file():
+            raise InputError(f"{p}: not a run directory (no run.json or config.yaml)")
+        try:
+            infos.append(json.loads((p / "run.json").read_text(encoding="utf-8")))
+            mp = p / "metrics.json"
+            metrics.append(json.loads(mp.read_text(encoding="utf-8")) if mp.is_file() else {})
+            configs.append(_flat(yaml.safe_load((p / "config.yaml").read_text(encoding="utf-8"))))
+        except (OSError, ValueError, yaml.YAMLError) as exc:
+            raise InputError(f"{p}: cannot be read: {exc}") from None
+    names = [p.name for p in paths]
+    if len(set(names)) < len(names):  # same basename in different places: disambiguate
+        names = [str(p) for p in paths]
+    table: dict[str, list[Any]] = {}
+    for i, m in enumerate(metrics):
+        for key, value in metric_rows(m):
+            table.setdefault(key, [None] * len(paths))[i] = value
+    keys = sorted(set().union(*configs))
+    diff = {k: [c.get(k) for c in configs] for k in keys if len({json.dumps(c.get(k)) for c in configs}) > 1}
+    return Comparison(paths, tuple(names), table, diff, tuple(infos))
+
+
+def compare_figure(cmp: Comparison) -> Any:
+    """Paths (closed loop solid, plan dashed) and position errors over time, one colour per run."""
+    fig, (ax_path, ax_err) = plots._subplots(2, 1, figsize=(10, 7.5), height_ratios=(1.4, 1))
+    for i, (path, name) in enumerate(zip(cmp.runs, cmp.names, strict=True)):
+        colour = f"C{i}"
+        track = read_csv(path / "track.csv") if (path / "track.csv").is_file() else None
+        plan = read_csv(path / "plan.csv") if (path / "plan.csv").is_file() else None
+        if plan is not None:
+            ax_path.plot(plan["X"], plan["Y"], "--", color=colour, lw=1.0, alpha=0.8, label=f"{name}: plan")
+        if track is not None:
+            ax_path.plot(track["X"], track["Y"], "-", color=colour, lw=1.4, label=f"{name}: closed loop")
+            ax_err.semilogy(track["t"], np.maximum(np.hypot(track["e_X"], track["e_Y"]), 1e-6),
+                            color=colour, lw=1.2, label=name)
+    ax_path.set(xlabel="X [m]", ylabel="Y [m]", title="paths")
+    ax_path.set_aspect("equal", adjustable="datalim")
+    ax_path.legend(fontsize=8, loc="best")
+    ax_err.set(xlabel="t [s]", ylabel="|position error| [m]", title="tracking error")
+    ax_err.grid(alpha=0.3, which="both")
+    if ax_err.lines:
+        ax_err.legend(fontsize=8)
+    return fig
+
+
+def comparison_rows(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
+    """The metrics table as text: one column per run, then the differences to the first."""
+    header = ["metric", *cmp.names, *(f"{n} - {cmp.names[0]}" for n in cmp.names[1:])]
+    rows = []
+    for key, values in cmp.metrics.items():
+        diffs = cmp.differences(key)
+        rows.append([key, *(format_value(v) for v in values),
+                     *("" if d is None else format_value(d) for d in diffs)])
+    return header, rows
+
+
+def comparison_csv_columns(cmp: Comparison) -> dict[str, list[str]]:
+    header, rows = comparison_rows(cmp)
+    return {name: [r[i] for r in rows] for i, name in enumerate(header)}
+
+
+def compare_report_html(cmp: Comparison, figure_png: Path | None, out: Path) -> str:
+    """The page of a comparison written into ``out`` (links to the runs' reports are relative)."""
+    header, rows = comparison_rows(cmp)
+    runs = " &middot; ".join(
+        (h.link(os.path.relpath(p / "report.html", out), n) if (p / "report.html").is_file() else h.esc(n))
+        + " " + h.status_badge(info.get("status", "?")) for p, n, info in zip(cmp.runs, cmp.names, cmp.info,
+                                                                             strict=True))
+    body = [f"<h1>compare {len(cmp.runs)} runs</h1>", f'<p class="sub">{runs}</p>']
+    if figure_png is not None and figure_png.is_file():
+        body.append(h.figure(h.embedded_png(figure_png), "Paths (plans dashed, closed loops solid) and "
+                             "position errors over time, one colour per run."))
+    body.append("<h2>Metrics</h2>")
+    body.append(h.table(header, rows, numeric=[False] + [True] * (len(header) - 1)))
+    body.append("<h2>Config keys that differ</h2>")
+    if cmp.config:
+        body.append(h.table(["key", *cmp.names], [[k, *(json.dumps(v) for v in vals)]
+                                                   for k, vals in cmp.config.items()]))
+    else:
+        body.append("<p>The resolved configs are identical.</p>")
+    return h.page("fishexp compare", body)

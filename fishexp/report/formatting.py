@@ -1,0 +1,47 @@
+"""How metric values are shown to people (``fishexp show``, reports, ``fishexp compare``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+#: The figures of a run a reader looks at first: the ones ``make run`` prints, per section.
+HEADLINE: dict[str, tuple[str, ...]] = {
+    "plan": ("ergodic_metric", "objective", "iterations", "solve_time_s"),
+    "track": ("rmse_position", "rmse_position_late", "final_position_error", "solve_time_median_s",
+              "solver_failures"),
+    "simulate": ("steady_speed", "turning_radius"),
+    "explore": ("time_to_localize_s", "hotspot_error_final_m", "map_rmse_final", "realtime_factor"),
+}
+
+
+def format_value(value: Any) -> str:
+    """A metric as text: floats to 6 significant digits, everything else as Python prints it."""
+    if isinstance(value, bool | np.bool_):
+        return str(bool(value))
+    if isinstance(value, float | np.floating):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def metric_rows(metrics: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """``(section.key, value)`` for every entry of a ``metrics.json``, in file order."""
+    rows: list[tuple[str, Any]] = []
+    for section, values in metrics.items():
+        if isinstance(values, Mapping):
+            rows.extend((f"{section}.{key}", value) for key, value in values.items())
+        else:
+            rows.append((section, values))
+    return rows
+
+
+def headline_rows(metrics: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """The headline metrics present in ``metrics`` (see :data:`HEADLINE`)."""
+    out: list[tuple[str, Any]] = []
+    for section, keys in HEADLINE.items():
+        values = metrics.get(section)
+        if isinstance(values, Mapping):
+            out.extend((f"{section}.{k}", values[k]) for k in keys if k in values)
+    return out

@@ -1,0 +1,169 @@
+"""report.html (SPEC §7): one self-contained page per run and sweep — it parses, fetches nothing
+from the network, embeds every figure and shows every metric as ``fishexp show`` formats it;
+the animation exists and stays small; ``fishexp compare`` side by side."""
+
+from __future__ import annotations
+
+import base64
+import json
+import shutil
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fishexp.cli import app
+from fishexp.report.formatting import format_value, metric_rows
+from tests.helpers import EXPERIMENTS
+from tests.sweep.test_sweep import smoke_sweep
+
+runner = CliRunner()
+
+
+class Page(HTMLParser):
+    """Everything a test needs from a page: text, images, links, and the tags seen."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__()
+        self.text: list[str] = []
+        self.images: list[str] = []
+        self.links: list[str] = []
+        self.urls: list[str] = []
+        self.feed(text)
+        self.close()
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        for key in ("src", "href"):
+            if a.get(key):
+                self.urls.append(str(a[key]))
+        if tag == "img":
+            self.images.append(str(a.get("src")))
+        if tag == "a":
+            self.links.append(str(a.get("href")))
+
+    def handle_data(self, data: str) -> None:
+        self.text.append(data)
+
+    @property
+    def all_text(self) -> str:
+        return " ".join(self.text)
+
+
+def _run(tmp: Path, name: str, *sets: str) -> Path:
+    out = tmp / name
+    args = ["run", str(EXPERIMENTS / "smoke.yaml"), "--out", str(out), "-q"]
+    for s in sets:
+        args += ["--set", s]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("report")
+    return _run(tmp, "ipopt"), _run(tmp, "rti", "track.solver=rti")
+
+
+def check_page(run_dir: Path, page_name: str = "report.html") -> Page:
+    """The checks every report passes: parses, no network address, every PNG embedded, every
+    metric shown as ``fishexp show`` formats it, relative links that exist."""
+    text = (run_dir / page_name).read_text(encoding="utf-8")
+    page = Page(text)
+    assert text.lstrip().startswith("<!DOCTYPE html>")
+    assert not [u for u in page.urls if "://" in u and not u.startswith("data:")]
+    assert "http://" not in text and "https://" not in text
+    pngs = sorted((run_dir / "figures").glob("*.png"))
+    embedded = [base64.b64decode(s.split(",", 1)[1]) for s in page.images if s.startswith("data:image/png")]
+    assert len(embedded) == len(pngs) and {p.read_bytes() for p in pngs} == set(embedded)
+    if (run_dir / "metrics.json").is_file():
+        shown = page.all_text
+        for key, value in metric_rows(json.loads((run_dir / "metrics.json").read_text())):
+            assert key in shown and format_value(value) in shown, key
+    for href in page.links:
+        assert (run_dir / href).exists(), href
+    return page
+
+
+def test_a_run_report_is_self_contained_and_complete(runs: tuple[Path, Path]) -> None:
+    run = runs[0]
+    page = check_page(run)
+    text = page.all_text
+    assert text.index("plan.ergodic_metric") < text.index("Figures")  # headline metrics first
+    assert "figures/tracking.gif" in page.urls  # the animation is linked
+    for csv in ("plan.csv", "track.csv", "track_solver.csv", "plan_iterations.csv"):
+        assert csv in page.links
+    info = json.loads((run / "run.json").read_text())
+    assert (info["status"] == "ok" and info["git_commit"] is None) or str(info["git_commit"]) in text
+
+
+def test_the_animation_is_small_and_can_be_turned_off(runs: tuple[Path, Path], tmp_path: Path) -> None:
+    from PIL import Image
+
+    gif = runs[0] / "figures" / "tracking.gif"
+    assert gif.is_file() and gif.stat().st_size < 5e6
+    with Image.open(gif) as im:
+        assert im.n_frames > 10
+    off = _run(tmp_path, "off", "report.animation=false")
+    assert not (off / "figures" / "tracking.gif").exists()
+    assert "tracking.gif" not in (off / "report.html").read_text()
+
+
+def test_a_failed_run_says_why_first(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.tracking as tracking
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise tracking.TrackingError("NMPC solver failed 6 times in a row")
+
+    monkeypatch.setattr(tracking, "simulate_closed_loop", fail)
+    out = tmp_path / "failed"
+    result = runner.invoke(app, ["run", str(EXPERIMENTS / "smoke.yaml"), "--out", str(out), "-q"])
+    assert result.exit_code == 1
+    page = check_page(out)
+    text = page.all_text
+    assert "This run failed" in text and text.index("NMPC solver failed") < text.index("Figures")
+
+
+def test_plot_redraws_the_report(runs: tuple[Path, Path], tmp_path: Path) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(runs[0], copy)
+    (copy / "report.html").unlink()
+    assert runner.invoke(app, ["plot", str(copy)]).exit_code == 0
+    check_page(copy)
+
+
+def test_a_sweep_report_links_every_case(tmp_path: Path) -> None:
+    sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  plan.max_iterations: [4]\n"
+                                  "  track.duration: [1.0]\n")
+    out = tmp_path / "sw"
+    result = runner.invoke(app, ["sweep", str(sweep), "--out", str(out), "--workers", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    page = check_page(out)
+    cases = [d.name for d in (out / "cases").iterdir()]
+    assert sorted(f"cases/{c}/report.html" for c in cases) == sorted(
+        h for h in page.links if h.startswith("cases/"))
+    assert "\u2605" in page.all_text  # the best rows are marked
+    for c in cases:
+        check_page(out / "cases" / c)
+
+
+def test_compare_prints_the_table_and_writes_the_figure(runs: tuple[Path, Path], tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    result = runner.invoke(app, ["compare", str(runs[0]), str(runs[1]), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "track.rmse_position" in result.stdout and "track.solver" in result.stdout
+    assert (out / "figures" / "compare.png").is_file() and (out / "compare.csv").is_file()
+    page = Page((out / "report.html").read_text())
+    assert "track.solver" in page.all_text and len(page.images) == 1
+    assert json.loads((out / "run.json").read_text())["status"] == "ok"
+
+
+@pytest.mark.parametrize("args", [["one"], ["one", "nowhere"]])
+def test_compare_refuses_bad_input(runs: tuple[Path, Path], tmp_path: Path, args: list[str]) -> None:
+    paths = [str(runs[0]) if a == "one" else str(tmp_path / a) for a in args]
+    result = runner.invoke(app, ["compare", *paths, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.output
+    assert not (tmp_path / "o").exists()
