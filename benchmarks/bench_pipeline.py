@@ -114,9 +114,21 @@ def _phases(work: Path) -> dict[str, Any]:
         track.write(run)
         track_m = track.metrics
         t["track_s"] = time.perf_counter() - t1
+        # The writing phase, split: the PNG figures (as before report.html and the animation
+        # existed), then the animation, then report.html (measured side by side in one run).
         t1 = time.perf_counter()
-        report.draw(run.path)
+        report.draw(run.path, animation=False)
         t["figures_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        if spec.report.animation:
+            from fishexp.report.animation import write_tracking_animation
+
+            write_tracking_animation(run.file("figures/tracking.gif"), plan.data, track.data,
+                                     report.density_grid(spec), spec.domain.size)
+        t["animation_s"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        report.write_run_report(run.path, {**run.info, "status": "ok"})
+        t["report_html_s"] = time.perf_counter() - t1
     t["total_in_process_s"] = time.perf_counter() - t0
     t["plan_solve_s"] = plan_m.get("solve_time_s")
     t["track_build_s"] = track_m.get("build_time_s")
@@ -146,8 +158,8 @@ def in_process(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
             f"track {t['track_s']:.2f} s, figures {t['figures_s']:.2f} s")
         runs.append(t)
     keys = ("interpreter_s", "import_s", "setup_s", "plan_s", "plan_solve_s", "track_s", "track_build_s",
-            "figures_s", "total_in_process_s", "process_wall_s", "real_time_factor",
-            "real_time_factor_incl_build", "track_step_median_s", "simulated_s")
+            "figures_s", "animation_s", "report_html_s", "total_in_process_s", "process_wall_s",
+            "real_time_factor", "real_time_factor_incl_build", "track_step_median_s", "simulated_s")
     return {"runs": runs, **{k: median(r.get(k) for r in runs) for k in keys}}
 
 
@@ -165,6 +177,8 @@ def bench_pipeline(reps: int, log: Any = print) -> dict[str, Any]:
         # figures, from the phases measured in a fresh process.
         split = {"startup_s": ip["interpreter_s"] + ip["import_s"], "setup_s": ip["setup_s"],
                  "plan_s": ip["plan_s"], "track_s": ip["track_s"], "writing_figures_s": ip["figures_s"],
+                 "writing_animation_s": ip["animation_s"], "writing_report_html_s": ip["report_html_s"],
+                 "writing_added_by_report_s": ip["animation_s"] + ip["report_html_s"],
                  "phases_wall_s": ip["process_wall_s"]}
         if sub.get("wall_median_s") is not None:
             split["wall_s"] = sub["wall_median_s"]

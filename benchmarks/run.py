@@ -334,7 +334,9 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
             ("    of which plan.solve_time_s", ip["plan_solve_s"]),
             ("  track (NMPC build + closed loop + CSVs)", ip["track_s"]),
             ("    of which NMPC build", ip["track_build_s"]),
-            ("  writing figures (report.draw)", ip["figures_s"]),
+            ("  writing figures (report.draw, PNGs)", ip["figures_s"]),
+            ("  writing the animation (tracking.gif)", ip["animation_s"]),
+            ("  writing report.html", ip["report_html_s"]),
         ):
             t.add_row(label, fmt(v, 4))
         t.add_row(f"closed-loop real-time factor ({fmt(ip['simulated_s'])} s simulated)",

@@ -1,10 +1,12 @@
 """``figures/tracking.gif``: the closed loop as an animation, drawn from ``plan.csv`` and
-``track.csv`` with matplotlib's animation and the Pillow writer.
+``track.csv`` with matplotlib's animation writer for Pillow.
 
 The fish is an oriented marker with its tail: the bias ``alpha0`` as the tail's direction and
 the amplitude ``alpha_a`` as the wedge it sweeps; the plan ahead is dashed, the path behind
-solid, over the target PDF. A small frame (80 dpi) and at most :data:`MAX_FRAMES` frames keep
-the file well under a few MB and the drawing to about a second.
+solid, over the target PDF. The static background is drawn once and each frame only blits the
+moving artists onto it (:class:`BlitPillowWriter`): a full redraw per frame, as
+``Animation.save`` does, costs ten times more. A small frame (80 dpi) and at most
+:data:`MAX_FRAMES` frames keep the file well under a few MB.
 """
 
 from __future__ import annotations
@@ -42,11 +44,40 @@ def _fish_shapes(x: float, y: float, psi: float, a0: float, aa: float, size: flo
     return [nose, left, right], [joint, tip(back)], wedge
 
 
+def _blit_writer() -> Any:
+    from matplotlib.animation import PillowWriter
+    from PIL import Image
+
+    class BlitPillowWriter(PillowWriter):
+        """A Pillow GIF writer that grabs each frame by blitting the given artists onto a
+        background rendered once, instead of redrawing the whole figure."""
+
+        def setup_blit(self, artists: list[Any]) -> None:
+            canvas = self.fig.canvas
+            for a in artists:
+                a.set_visible(False)
+            canvas.draw()
+            self._background = canvas.copy_from_bbox(self.fig.bbox)
+            for a in artists:
+                a.set_visible(True)
+            self._artists = artists
+
+        def grab_frame(self, **savefig_kwargs: Any) -> None:
+            canvas = self.fig.canvas
+            canvas.restore_region(self._background)
+            for a in self._artists:
+                a.axes.draw_artist(a)
+            w, h = canvas.get_width_height()
+            self._frames.append(Image.frombuffer("RGBA", (w, h), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+                                .convert("RGB"))
+
+    return BlitPillowWriter
+
+
 def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
                              density: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
                              domain: tuple[float, float]) -> Path:
     """Draw the animation into ``path`` (written through a temporary file and a rename)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Polygon
@@ -78,7 +109,7 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
     frames = np.unique(np.linspace(0, len(t) - 1, min(MAX_FRAMES, len(t))).round().astype(int))
     lookahead = 0.2 * (ref_t[-1] - ref_t[0])
 
-    def update(k: int) -> tuple[Any, ...]:
+    def update(k: int) -> None:
         tk = t[k]
         behind.set_data(track["X"][: k + 1], track["Y"][: k + 1])
         sel = (ref_t >= tk) & (ref_t <= tk + lookahead)
@@ -89,15 +120,19 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
         sweep.set_xy(wedge)
         tail.set_data(*zip(*line, strict=True))
         stamp.set_text(f"t = {tk:.1f} s")
-        return behind, ahead, body, sweep, tail, stamp
 
-    anim = FuncAnimation(fig, update, frames=frames, blit=False)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
     os.close(fd)
+    writer = _blit_writer()(fps=FPS)
     try:
-        anim.save(tmp, writer=PillowWriter(fps=FPS), dpi=DPI)
+        writer.setup(fig, tmp, dpi=DPI)
+        writer.setup_blit([behind, ahead, sweep, body, tail, stamp])
+        for k in frames:
+            update(int(k))
+            writer.grab_frame()
+        writer.finish()
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:

@@ -52,10 +52,12 @@ def _applied_rates(spec: ExperimentSpec, track: dict[str, np.ndarray]) -> dict[s
     return {"t": t[1:], **rates}
 
 
-def draw(run_dir: Path) -> list[Path]:
-    """Draw every figure whose data the run directory holds; returns the files written."""
+def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
+    """Draw every figure whose data the run directory holds; returns the files written.
+    ``animation``: draw the animations (default: as the spec's ``report.animation`` says)."""
     run_dir = Path(run_dir)
     spec = load_spec(run_dir / "config.yaml")
+    animate = spec.report.animation if animation is None else animation
     out = run_dir / "figures"
     written: list[Path] = []
     plan = read_csv(run_dir / "plan.csv") if (run_dir / "plan.csv").exists() else None
@@ -95,7 +97,7 @@ def draw(run_dir: Path) -> list[Path]:
         if (run_dir / "track_solver.csv").exists():
             solver = read_csv(run_dir / "track_solver.csv")
             written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))
-        if spec.report.animation:
+        if animate:
             from fishexp.report.animation import write_tracking_animation
 
             written.append(write_tracking_animation(out / "tracking.gif", plan, track, (xg, yg, dens),
