@@ -52,8 +52,10 @@ def _blit_writer() -> Any:
         """A Pillow GIF writer that grabs each frame by blitting the given artists onto a
         background rendered once, instead of redrawing the whole figure."""
 
+        _frames: list[Any]
+
         def setup_blit(self, artists: list[Any]) -> None:
-            canvas = self.fig.canvas
+            canvas: Any = self.fig.canvas  # an Agg canvas (FigureCanvasAgg)
             for a in artists:
                 a.set_visible(False)
             canvas.draw()
@@ -63,7 +65,7 @@ def _blit_writer() -> Any:
             self._artists = artists
 
         def grab_frame(self, **savefig_kwargs: Any) -> None:
-            canvas = self.fig.canvas
+            canvas: Any = self.fig.canvas
             canvas.restore_region(self._background)
             for a in self._artists:
                 a.axes.draw_artist(a)
