@@ -9,7 +9,8 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from fishexp.config.base import Spec, at_path
+from fishexp.config.base import Spec, at_path, divides
+from fishexp.config.explore import EstimateSpec, ExploreSpec, FieldSpec, SensorSpec, TargetSpec
 from fishexp.config.physics import ConstraintsSpec, DomainSpec, GaussianSpec, ModelSpec, PdfSpec
 from fishexp.config.plan import PlanSpec
 from fishexp.config.track import TrackSpec
@@ -33,6 +34,11 @@ class ExperimentSpec(Spec):
     plan: PlanSpec = Field(default_factory=PlanSpec)
     track: TrackSpec = Field(default_factory=TrackSpec)
     report: ReportSpec = Field(default_factory=ReportSpec)
+    field: FieldSpec | None = Field(None, description="the unknown field of fishexp explore (SPEC §10)")
+    sensor: SensorSpec = Field(default_factory=SensorSpec)
+    estimate: EstimateSpec = Field(default_factory=EstimateSpec)
+    target: TargetSpec = Field(default_factory=TargetSpec)
+    explore: ExploreSpec = Field(default_factory=ExploreSpec)
 
     @model_validator(mode="before")
     @classmethod
@@ -95,7 +101,27 @@ class ExperimentSpec(Spec):
                 raise at_path("plan.initial_state.alpha_a_deg",
                           f"the initial inputs give u = ({u1:.4g}, {u2:.4g}), outside the u box "
                           f"u1 in {list(c.u1)}, u2 in {list(c.u2)}")
+        self._check_exploration()
         return self
+
+    def _check_exploration(self) -> None:
+        """The rules of SPEC §10 that span sections (only when there is a field to explore)."""
+        if self.field is None:
+            return
+        L1, L2 = self.domain.size
+        for i, peak in enumerate(self.field.peaks):
+            if not (0 <= peak.centre[0] <= L1 and 0 <= peak.centre[1] <= L2):
+                raise at_path(f"field.peaks.{i}.centre",
+                              f"{list(peak.centre)} is outside the domain [0, {L1}] x [0, {L2}]")
+        dt, e = self.plan.dt, self.explore
+        for key in ("horizon", "duration", "replan_period"):
+            value = getattr(e, key)
+            if not divides(dt, value):
+                raise at_path(f"explore.{key}", f"{value} is not a multiple of plan.dt = {dt}")
+        sim_dt = self.track.sim_dt or self.track.sample_time / 20
+        if not divides(sim_dt, self.sensor.period):
+            raise at_path("sensor.period",
+                          f"{self.sensor.period} is not a multiple of track.sim_dt = {sim_dt}")
 
     def resolved(self) -> dict[str, Any]:
         """The spec as a plain dict with every default filled in (what config.yaml holds)."""
