@@ -21,6 +21,11 @@ _REQUESTED = threading.Event()
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
+    if _REQUESTED.is_set():
+        # A second Ctrl-C (a terminal signals the whole process group, and a sweep also
+        # signals its workers) while the first unwinds: raising again would interrupt the
+        # clean-up that records the run as interrupted.
+        return
     _REQUESTED.set()
     raise KeyboardInterrupt
 
@@ -42,7 +47,7 @@ def catching() -> Iterator[None]:
 
 
 def check() -> None:
-    """Raise ``KeyboardInterrupt`` if Ctrl-C came while a solver had control."""
+    """Raise ``KeyboardInterrupt`` if Ctrl-C came while a solver had control (the request stays
+    until :func:`catching` ends, so every loop on the way out stops too)."""
     if _REQUESTED.is_set():
-        _REQUESTED.clear()
         raise KeyboardInterrupt

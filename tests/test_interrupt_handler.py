@@ -1,0 +1,36 @@
+"""The SIGINT handler of :mod:`fishexp.interrupts`: a Ctrl-C swallowed by a solver is still seen,
+and a second one while the first unwinds does not interrupt the clean-up."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from fishexp import interrupts
+
+
+def test_a_swallowed_interrupt_is_raised_at_the_next_check() -> None:
+    with interrupts.catching():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            signal.getsignal(signal.SIGINT)  # let the handler run
+        except KeyboardInterrupt:
+            pass  # what a C solver would swallow
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.check()
+    interrupts.check()  # outside the block the request is gone
+
+
+def test_a_second_interrupt_while_unwinding_is_ignored() -> None:
+    cleaned = False
+    with pytest.raises(KeyboardInterrupt), interrupts.catching():
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            signal.getsignal(signal.SIGINT)
+        finally:
+            os.kill(os.getpid(), signal.SIGINT)  # the second one, during the clean-up
+            signal.getsignal(signal.SIGINT)
+            cleaned = True
+    assert cleaned
