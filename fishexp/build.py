@@ -11,6 +11,7 @@ import numpy as np
 
 from fishexp.config import ExperimentSpec, GaussianSpec, GridSpec, MixtureSpec
 from fishexp.constraints import InputBox
+from fishexp.input_limits import UBox
 from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
@@ -88,13 +89,40 @@ def ergodic_target(spec: ExperimentSpec) -> tuple[ErgodicBasis, np.ndarray]:
     return basis, pdf(spec).coefficients(basis)
 
 
-def _shrunk(box: InputBox, margin: float) -> InputBox:
-    """The box with ``margin`` of its width removed on each side (rates unchanged)."""
-    if margin == 0:
+def _shrunk(box: InputBox, margin: float | tuple[float, float]) -> InputBox:
+    """The box with ``margin`` (one, or one per input) of its width removed on each side (rates
+    unchanged)."""
+    if np.all(np.asarray(margin) == 0):
         return box
     lo, hi = box.lo, box.hi
-    pad = margin * (hi - lo)
+    pad = np.asarray(margin, dtype=float) * (hi - lo)
     return replace(box, lower=tuple(lo + pad), upper=tuple(hi - pad))
+
+
+def _shrunk_rates(box: InputBox, margin: float) -> InputBox:
+    """The box with ``margin`` of its rate box's width removed on each side."""
+    if margin == 0:
+        return box
+    lo, hi = box.rate_lo, box.rate_hi
+    pad = margin * (hi - lo)
+    return replace(box, rate_lower=tuple(lo + pad), rate_upper=tuple(hi - pad))
+
+
+def u_box(spec: ExperimentSpec, inputs: str, margin: float | tuple[float, float] = 0.0) -> UBox | None:
+    """The u box of eq. 45 as an extra constraint of the alpha parametrisation
+    (``constraints.u_box_in_alpha``), shrunk by ``margin`` like the input box; ``None`` when it
+    does not apply."""
+    if inputs != "alpha" or not spec.constraints.u_box_in_alpha:
+        return None
+    box = _shrunk(spec.constraints.box("u"), margin)
+    return UBox(box.lower, box.upper)
+
+
+def planner_model(spec: ExperimentSpec) -> FishModel:
+    """The planner's model: the simplified one, or with ``plan.k_moment: plant`` the plant's
+    ``K_moment`` law (eq. 17; no mismatch: that is the plant's secret)."""
+    model = fish_model(spec)
+    return model.plant() if spec.plan.k_moment == "plant" else model
 
 
 def plan_problem(spec: ExperimentSpec) -> PlanProblem:
@@ -104,9 +132,9 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     basis, phi = ergodic_target(spec)
     p = spec.plan
     return PlanProblem(
-        model=fish_model(spec),
+        model=planner_model(spec),
         inputs=p.inputs,
-        box=_shrunk(spec.constraints.box(p.inputs), p.input_margin),
+        box=_shrunk_rates(_shrunk(spec.constraints.box(p.inputs), p.input_margin), p.rate_margin),
         basis=basis,
         phi=phi,
         z0=initial_augmented_state(spec),
@@ -117,6 +145,7 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
         control_weight=p.R,
         barrier_weight=p.barrier_weight,
         domain_barrier=p.domain_barrier,
+        u_box=u_box(spec, p.inputs, p.input_margin if p.u_box_margin is None else p.u_box_margin),
     )
 
 

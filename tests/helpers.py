@@ -49,13 +49,16 @@ def eq23(alpha0: Any, alpha_a: Any) -> tuple[Any, Any]:
 
 
 def spec_rhs(x: np.ndarray, alpha0: float, u1: float, u2: float, spec: ExperimentSpec,
-             simplified: bool) -> np.ndarray:
+             simplified: bool, plant_law: bool = False) -> np.ndarray:
     """SPEC §1 for the planner/controller (``simplified``) or the plant of SPEC §5 (affine
-    ``K_moment``, the track's mismatch and current)."""
+    ``K_moment``, the track's mismatch and current). ``plant_law`` (with ``simplified``): the
+    affine ``K_moment`` law without mismatch or current (a plan made with ``plan.k_moment:
+    plant``)."""
     par = spec.model.params.model_dump()
     kf, km = spec.model.k_force, spec.model.k_moment
     k0, k1 = km.offset, km.slope_per_deg
     cx = cy = 0.0
+    affine = plant_law or not simplified
     if not simplified:
         mm = spec.track.mismatch
         par = {k: v * mm.params.get(k, 1.0) for k, v in par.items()}
@@ -70,7 +73,7 @@ def spec_rhs(x: np.ndarray, alpha0: float, u1: float, u2: float, spec: Experimen
         G, b1, b2, b3 = 1.0, m / (12 * m1 * L**2), m / (4 * m2 * L**2), m * c / (4 * J3 * L**2)
     else:
         G, b1, b2, b3 = 1 / J3, m * L**2 / (12 * m1), m * L**2 / (4 * m2), m * L**2 * c / (4 * J3)
-    Km = km.simplified if simplified else k0 + k1 * math.degrees(math.sqrt(alpha0**2 + 1e-8))
+    Km = k0 + k1 * math.degrees(math.sqrt(alpha0**2 + 1e-8)) if affine else km.simplified
     vx, vy, om, _, _, psi = x
     V = math.sqrt(vx**2 + vy**2 + spec.model.eps_v**2)
     beta = math.atan2(vy, vx) if abs(vx) + abs(vy) > 0 else 0.0
@@ -87,8 +90,10 @@ def spec_rhs(x: np.ndarray, alpha0: float, u1: float, u2: float, spec: Experimen
 
 def plan_reintegration_error(plan: Columns, spec: ExperimentSpec) -> float:
     """Largest position gap (m) between each row of ``plan.csv`` and an accurate re-integration
-    of the previous row under its rates; the inputs must land on the next row exactly."""
+    of the previous row under its rates; the inputs must land on the next row exactly. The model
+    is the planner's (``plan.k_moment``)."""
     inputs = spec.plan.inputs
+    plant_law = spec.plan.k_moment == "plant"
     p_cols = ("alpha0", "alpha_a") if inputs == "alpha" else ("u1", "u2")
     worst = 0.0
     for i in range(len(plan["t"]) - 1):
@@ -98,7 +103,8 @@ def plan_reintegration_error(plan: Columns, spec: ExperimentSpec) -> float:
         def f(_t: float, z: np.ndarray, w: np.ndarray = w) -> np.ndarray:
             a0 = z[6] if inputs == "alpha" else 0.0
             u1, u2 = eq23(z[6], z[7]) if inputs == "alpha" else (z[6], z[7])
-            return np.concatenate([spec_rhs(z[:6], a0, u1, u2, spec, simplified=True), w])
+            return np.concatenate([spec_rhs(z[:6], a0, u1, u2, spec, simplified=True,
+                                            plant_law=plant_law), w])
 
         end = solve_ivp(f, (plan["t"][i], plan["t"][i + 1]), z0, method="DOP853", rtol=1e-10,
                         atol=1e-12).y[:, -1]

@@ -93,7 +93,9 @@ class ExperimentSpec(Spec):
         if not c.alpha_a_deg[0] <= s.alpha_a_deg <= c.alpha_a_deg[1]:
             raise at_path("plan.initial_state.alpha_a_deg",
                           f"{s.alpha_a_deg} is outside constraints.alpha_a_deg")
-        if self.plan.inputs == "u":
+        if self.plan.inputs == "u" and self.plan.k_moment == "plant":
+            raise at_path("plan.k_moment", "the plant's K_moment law needs alpha0: plan with inputs alpha")
+        if self.plan.inputs == "u" or c.u_box_in_alpha:
             from fishexp.model import alpha_to_u
 
             u1, u2 = alpha_to_u(math.radians(s.alpha0_deg), math.radians(s.alpha_a_deg))

@@ -169,6 +169,9 @@ class ConstraintsSpec(Spec):
     u2: Pair = Field((-0.0006, 0.0006), description="u2 box (eq. 45)")
     du1: Pair = Field((-3.0, 3.4), description="du1/dt box [1/s] (eq. 46)")
     du2: Pair = Field((-1.1, 1.2), description="du2/dt box [1/s] (eq. 46)")
+    u_box_in_alpha: bool = Field(
+        False, description="alpha parametrisation (planner and tracker): also keep u(alpha) inside the u1, "
+        "u2 box of eq. 45 (an extra nonlinear constraint)")
 
     @field_validator("alpha0_deg", "u1", "u2", "du1", "du2")
     @classmethod

@@ -41,6 +41,14 @@ class PlanSpec(Spec):
     input_margin: float = Field(
         0.0, ge=0, lt=0.5, description="fraction of each input box width the plan leaves free on both sides "
         "(authority the tracker keeps to catch up and to absorb model mismatch)")
+    u_box_margin: float | tuple[float, float] | None = Field(
+        None, description="with constraints.u_box_in_alpha: fraction of the u1 and u2 box widths the plan "
+        "leaves free on both sides (a scalar: both; default: input_margin); the tracker's authority to turn")
+    k_moment: Literal["simplified", "plant"] = Field(
+        "simplified", description="K_moment of the planner's model: the simplified constant (the paper) "
+        "or the plant's law affine in |alpha0| (eq. 17), so the plan is one the plant can swim")
+    rate_margin: float = Field(
+        0.0, ge=0, lt=0.5, description="fraction of the rate box width the plan leaves free on both sides")
     starts: int | None = Field(
         None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
     )
@@ -58,6 +66,13 @@ class PlanSpec(Spec):
                 raise ValueError(f"dt = {v} is larger than the horizon {horizon}")
             if not divides(v, horizon):
                 raise ValueError(f"dt = {v} does not divide the horizon {horizon}")
+        return v
+
+    @field_validator("u_box_margin")
+    @classmethod
+    def _u_box_margin(cls, v: float | tuple[float, float] | None) -> float | tuple[float, float] | None:
+        if v is not None and not all(0 <= x < 0.5 for x in ([v] if isinstance(v, int | float) else v)):
+            raise ValueError(f"margins must be in [0, 0.5), got {v}")
         return v
 
     @property

@@ -3,7 +3,8 @@ solved by IPOPT.
 
 Decision variables ``Z`` (``8 x (N+1)``) and ``W`` (``2 x N``), gap constraints
 ``Z_{i+1} - F(Z_i, W_i) = 0`` through one mapped call of the cached step function, hard bounds
-on inputs, rates and the domain instead of the barrier. The bounds sit at the barrier edges
+on inputs, rates and the domain (and, with ``PlanProblem.u_box``, rows keeping ``u(alpha)`` in
+the u box) instead of the barrier. The bounds sit at the barrier edges
 (``barrier_margin`` inside the real bounds), so the returned plan has zero barrier and its
 objective is directly comparable with PTO's.
 
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts
+from fishexp.model import alpha_to_u
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
 from fishexp.planning.options import DirectOptions
@@ -103,8 +105,12 @@ def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
     J = qR[0] * E + effort
     x = ca.veccat(Z, W)
     p = ca.veccat(phi, qR)
-    nlp = {"x": x, "p": p, "f": J, "g": ca.vec(gaps)}
-    recorder = _iterate_recorder(x.numel(), gaps.numel(), p.numel())
+    g = ca.vec(gaps)
+    if problem.u_box is not None:  # u(alpha) in the eq. 45 box, samples 1..N
+        u1, u2 = alpha_to_u(Z[6, 1:], Z[7, 1:])
+        g = ca.vertcat(g, ca.vec(ca.vertcat(u1, u2)))
+    nlp = {"x": x, "p": p, "f": J, "g": g}
+    recorder = _iterate_recorder(x.numel(), g.numel(), p.numel())
     opts = {
         "iteration_callback": recorder,
         "show_eval_warnings": False,  # NaN at rejected IPOPT trial points is routine
@@ -125,6 +131,7 @@ def _solver(problem: PlanProblem, options: DirectOptions) -> tuple[tuple[Any, An
     key = (
         problem.model, problem.inputs, float(problem.dt), int(problem.substeps),
         problem.n_intervals, problem.basis.K, problem.domain, int(options.max_iterations), tol,
+        problem.u_box is not None,
     )
     if key in _NLP_CACHE:
         return _NLP_CACHE[key], 0.0
@@ -171,8 +178,12 @@ def solve_direct(
     x0 = np.concatenate([z_init.ravel(), w_init.ravel()])
     p = np.concatenate([problem.phi.ravel(order="F"), [problem.ergodic_weight],
                         problem.control_weight.ravel(order="F")])
+    lbg, ubg = np.zeros(8 * n), np.zeros(8 * n)
+    if b.u_lo is not None and b.u_hi is not None:  # the u box rows, (u1, u2) per sample, at the barrier edges
+        lbg = np.concatenate([lbg, np.tile(b.u_lo, n)])
+        ubg = np.concatenate([ubg, np.tile(b.u_hi, n)])
     recorder.iterates = []
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=p)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=p)
     interrupts.check()  # Ctrl-C inside IPOPT makes it return as a failed solve
     stats = solver.stats()
     xs = np.asarray(sol["x"]).ravel()

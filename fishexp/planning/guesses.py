@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fishexp.input_limits import into_u_box
 from fishexp.planning.dynamics import Horizon
 from fishexp.planning.problem import (
     THRUST_INDEX,
@@ -38,9 +39,9 @@ def ramp_rates(problem: PlanProblem, target: np.ndarray) -> np.ndarray:
 
 def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
     """Constant-turn candidates — inputs ramped to a grid of (thrust, turn) targets inside the
-    box — then the zero rates, by priority for the multi-start: low thrust first and, per
-    thrust, the tightest turns first (the best plans found spiral around the peak with the turn
-    input bang-bang on its bounds)."""
+    box (and inside the u box when there is one) — then the zero rates, by priority for the
+    multi-start: low thrust first and, per thrust, the tightest turns first (the best plans found
+    spiral around the peak with the turn input bang-bang on its bounds)."""
     box, m = problem.box, problem.barrier_margin
     lo, hi = box.lo + 2 * m * (box.hi - box.lo), box.hi - 2 * m * (box.hi - box.lo)
     ti, fi = TURN_INDEX[problem.inputs], THRUST_INDEX[problem.inputs]
@@ -53,6 +54,11 @@ def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
         for tu in turns:
             target = np.empty(2)
             target[ti], target[fi] = tu, th
+            if problem.u_box is not None:  # targets inside the u box too
+                b = problem.bounds
+                if b.u_lo is not None and b.u_hi is not None:
+                    pad = m * (b.u_hi - b.u_lo)
+                    target = np.clip(into_u_box(target, b.u_lo + pad, b.u_hi - pad), lo, hi)
             cands.append(ramp_rates(problem, target))
     cands.append(np.zeros((problem.n_intervals, 2)))
     return cands

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fishexp.constraints import InputBox
+from fishexp.input_limits import UBox, u_and_jacobian
 from fishexp.model import FishModel, Inputs
 
 if TYPE_CHECKING:  # ergodic.py is imported lazily: only its API is needed here
@@ -66,6 +67,10 @@ class PlanProblem:
         ``q``, ``R`` (2x2) and the weight of the normalised quadratic barrier.
     domain_barrier
         Penalise leaving the domain (the cosine basis is blind to it).
+    u_box
+        With ``alpha`` inputs: the u box of eq. 45 kept on ``u(alpha)`` as an extra constraint
+        (barrier, and linearised rows of the Newton QP; :mod:`fishexp.input_limits`); ``None``:
+        none.
     barrier_margin
         The barrier starts this fraction of each box width *inside* the bounds, so that the
         (finite-stiffness) quadratic penalty keeps written plans within the real bounds.
@@ -84,6 +89,7 @@ class PlanProblem:
     control_weight: np.ndarray
     barrier_weight: float
     domain_barrier: bool
+    u_box: UBox | None
     barrier_margin: float = 1.0e-3
 
     def __post_init__(self) -> None:
@@ -99,6 +105,8 @@ class PlanProblem:
         n = self.horizon / self.dt
         if abs(n - round(n)) > 1e-6 or round(n) < 2:
             raise ValueError(f"horizon {self.horizon} must be a multiple (>= 2) of dt {self.dt}")
+        if self.u_box is not None and self.inputs != "alpha":
+            raise ValueError("u_box is an extra constraint of the alpha parametrisation")
         p = self.z0[6:8]
         if np.any(p < self.box.lo) or np.any(p > self.box.hi):
             raise ValueError(f"initial inputs {p} outside the box [{self.box.lo}, {self.box.hi}]")
@@ -130,9 +138,13 @@ class PlanProblem:
         lo_a, hi_a = np.asarray(lo), np.asarray(hi)
         width = hi_a - lo_a
         rw = box.rate_hi - box.rate_lo
+        ub: tuple[np.ndarray | None, ...] = (None, None, None)
+        if self.u_box is not None:
+            uw = self.u_box.hi - self.u_box.lo
+            ub = (self.u_box.lo + m * uw, self.u_box.hi - m * uw, uw)
         return Bounds(
             np.asarray(idx), lo_a + m * width, hi_a - m * width, width,
-            box.rate_lo + m * rw, box.rate_hi - m * rw, rw,
+            box.rate_lo + m * rw, box.rate_hi - m * rw, rw, *ub,
         )
 
 
@@ -148,6 +160,9 @@ class Bounds:
     w_lo: np.ndarray
     w_hi: np.ndarray
     w_width: np.ndarray
+    u_lo: np.ndarray | None = None  # barrier edges of u(alpha) (PlanProblem.u_box)
+    u_hi: np.ndarray | None = None
+    u_width: np.ndarray | None = None
 
 
 def _relu_sq(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, width: np.ndarray):
@@ -157,6 +172,18 @@ def _relu_sq(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, width: np.ndarray):
     v = (below + above) / width
     active = (below < 0.0) | (above > 0.0)
     return float(np.sum(v * v)), 2.0 * v / width, 2.0 * active / width**2
+
+
+def _u_barrier(z: np.ndarray, b: Bounds) -> tuple[float, np.ndarray, np.ndarray]:
+    """Barrier of the u box on ``u(alpha)`` (``PlanProblem.u_box``): value, its gradient and its
+    Gauss-Newton diagonal Hessian on ``z[:, 6:8]``."""
+    if b.u_lo is None or b.u_hi is None or b.u_width is None:
+        raise ValueError("the problem has no u box")
+    u, J = u_and_jacobian(z[:, 6], z[:, 7])
+    val, gu, hu = _relu_sq(u, b.u_lo, b.u_hi, b.u_width)
+    g = np.einsum("ijk,ij->ik", J, gu)
+    h = np.einsum("ijk,ij->ik", J * J, hu)  # diagonal of J^T diag(hu) J
+    return val, g, h
 
 
 @dataclass
@@ -180,6 +207,8 @@ def objective_parts(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> Objec
     b = problem.bounds
     bz, _, _ = _relu_sq(z[:, b.z_index], b.z_lo, b.z_hi, b.z_width)
     bw, _, _ = _relu_sq(w, b.w_lo, b.w_hi, b.w_width)
+    if b.u_lo is not None:
+        bw += _u_barrier(z, b)[0]
     barrier = problem.barrier_weight * (bz + bw)
     J = problem.ergodic_weight * E + effort + barrier
     return ObjectiveParts(J, E, effort, barrier)
@@ -222,6 +251,11 @@ def derivatives(
     gw = dt * w @ R.T + mu * gbw
     hz = np.zeros_like(z)
     hz[:, b.z_index] = mu * hbz
+    if b.u_lo is not None:
+        bu, gbu, hbu = _u_barrier(z, b)
+        bw += bu
+        gz[:, 6:8] += mu * gbu
+        hz[:, 6:8] += mu * hbu
     effort = 0.5 * dt * float(np.einsum("ij,jk,ik->", w, R, w))
     barrier = mu * (bz + bw)
     parts = ObjectiveParts(q * float(E) + effort + barrier, float(E), effort, barrier)

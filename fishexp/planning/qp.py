@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from fishexp.input_limits import u_and_jacobian
 from fishexp.planning.options import PtoOptions
 from fishexp.planning.problem import PlanningError, PlanProblem
 
@@ -76,8 +77,9 @@ def constrained_direction(
     Sm: np.ndarray,
     Tm: np.ndarray,
 ) -> np.ndarray | None:
-    """Newton step ``dv`` with the (linear) input and rate boxes and the linearised domain as hard
-    constraints: ``min g.dv + 1/2 dv^T M dv`` s.t. the barrier edges hold along the step.
+    """Newton step ``dv`` with the (linear) input and rate boxes, the linearised domain and (with
+    ``problem.u_box``) the linearised u box on ``u(alpha)`` as hard constraints:
+    ``min g.dv + 1/2 dv^T M dv`` s.t. the barrier edges hold along the step.
 
     A bound that the iterate already violates is relaxed to the current value (the QP stays
     feasible: ``dv = 0``). ``None`` when the QP solver fails.
@@ -95,6 +97,13 @@ def constrained_direction(
         rows.append(T3[:, j, :])
         lo.append(np.minimum(bnd.w_lo[j], w[:, j]) - w[:, j])
         hi.append(np.maximum(bnd.w_hi[j], w[:, j]) - w[:, j])
+    if bnd.u_lo is not None and bnd.u_hi is not None:  # the u box on u(alpha), linearised
+        u, Ju = u_and_jacobian(z[1:, 6], z[1:, 7])
+        Sp = S3[1:, 6:8, :]
+        for j in range(2):
+            rows.append(np.einsum("ik,ikm->im", Ju[:, j, :], Sp))
+            lo.append(np.minimum(bnd.u_lo[j], u[:, j]) - u[:, j])
+            hi.append(np.maximum(bnd.u_hi[j], u[:, j]) - u[:, j])
     C = np.vstack(rows)
     lba, uba = np.concatenate(lo), np.concatenate(hi)
     # Scale the variables (rate-box widths) and the rows (unit norm) for the QP solver.

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from fishexp.input_limits import u_and_jacobian
 from fishexp.planning.problem import PlanProblem
 
 
@@ -60,6 +61,8 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
         "build_time_s": float(solution.build_time_s),
         "compile_time_s": float(solution.compile_time_s),
         "max_input_violation": problem.box.box_violation(z[:, 6:8]),
+        **({"max_u_box_violation": problem.u_box.violation(u_and_jacobian(z[:, 6], z[:, 7])[0])}
+           if problem.u_box is not None else {}),
         "max_rate_violation": problem.box.rate_violation(w),
         "max_domain_violation": float(dom.max(initial=0.0)),
     }

@@ -39,7 +39,7 @@ def paper_like(
     args: dict[str, object] = dict(
         model=fish("paper_literal"), inputs="u", box=u_box(), basis=basis,
         phi=phi, z0=z0, horizon=2.5, dt=0.1, substeps=8, ergodic_weight=20.0,
-        control_weight=0.01 * np.eye(2), barrier_weight=1000.0, domain_barrier=True,
+        control_weight=0.01 * np.eye(2), barrier_weight=1000.0, domain_barrier=True, u_box=None,
     )
     args.update(kw)
     return PlanProblem(**args)  # type: ignore[arg-type]
