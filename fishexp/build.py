@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,7 @@ if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.pdfs import TargetPDF
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
     from fishexp.tracking import ControlProblem, NmpcOptions, Reference, Scenario
+    from fishexp.tracking.estimation import EkfOptions
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -163,6 +164,7 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
 def control_problem(spec: ExperimentSpec) -> ControlProblem:
     """The NMPC's control problem (SPEC §5): the simplified model as the controller's."""
     from fishexp.tracking import ControlProblem
+    from fishexp.tracking.parametric import ParametricModel
     from fishexp.tracking.stability import stable_substeps
 
     t = spec.track
@@ -181,7 +183,37 @@ def control_problem(spec: ExperimentSpec) -> ControlProblem:
         substeps=substeps,
         Q=np.asarray(t.Q, dtype=float),
         R=np.asarray(t.R, dtype=float),
+        parametric=ParametricModel(t.ekf.smoothing_deg) if t.estimator != "none" else None,
+        u_box=u_box(spec, t.inputs),
+        alpha_box=spec.constraints.box("alpha") if (
+            t.inputs == "u" and spec.constraints.alpha_rates_in_u) else None,
     )
+
+
+def estimator_options(spec: ExperimentSpec, problem: ControlProblem) -> EkfOptions | None:
+    """The offset-free NMPC's filter (``track.estimator``, ``track.ekf``) for ``problem``;
+    ``None`` for the paper's controller. The yaw bias's spec stds are in units of the largest tail
+    yaw acceleration the problem's input box allows; here they become rad/s^2."""
+    from fishexp.tracking.estimation import EkfOptions
+    from fishexp.tracking.parametric import state_of, theta_names, yaw_acceleration_scale
+
+    t = spec.track
+    if t.estimator == "none":
+        return None
+    e = t.ekf
+    names = theta_names(e.states)
+    yaw = yaw_acceleration_scale(problem.controller, problem.box, problem.u_box)
+
+    def per_state(stds: Any) -> tuple[float, ...]:
+        return tuple(getattr(stds, state_of(n)) * (yaw if n == "yaw_bias" else 1.0) for n in names)
+
+    def six(v: float | tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+        a = np.broadcast_to(np.asarray(v, dtype=float), (6,))
+        return (float(a[0]), float(a[1]), float(a[2]), float(a[3]), float(a[4]), float(a[5]))
+
+    return EkfOptions(states=names, initial_std=per_state(e.initial_std),
+                      random_walk_std=per_state(e.random_walk_std), process_std=six(e.process_std),
+                      measurement_std=six(e.measurement_std), filtered_state=e.filtered_state)
 
 
 def nmpc_options(spec: ExperimentSpec, cache_dir: Path | None = None) -> NmpcOptions:

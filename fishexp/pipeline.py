@@ -105,11 +105,16 @@ class _Tracking:
     problem: Any
     options: Any
     scenario: Any
+    estimator: Any
 
 
 def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
-    return _as_input_error(source, lambda: _Tracking(
-        build.control_problem(spec), build.nmpc_options(spec), build.scenario(spec)))
+    def make() -> _Tracking:
+        problem = build.control_problem(spec)
+        return _Tracking(problem, build.nmpc_options(spec), build.scenario(spec),
+                         build.estimator_options(spec, problem))
+
+    return _as_input_error(source, make)
 
 
 def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
@@ -119,7 +124,8 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,
-                                           reference, rng, progress=hooks.progress)
+                                           reference, rng, progress=hooks.progress,
+                                           estimator=tracking.estimator)
     except tr.TrackingError as exc:
         raise ComputationError(f"tracking failed: {exc}") from None
     basis, phi = build.ergodic_target(spec)

@@ -40,6 +40,11 @@ TRACK_COLUMNS: tuple[str, ...] = (
     "X_ref", "Y_ref", "psi_ref", "e_X", "e_Y", "e_psi",
 )
 SOLVER_COLUMNS: tuple[str, ...] = ("step", "t", "solve_time_s", "iterations", "status", "cost")
+#: With an estimator (``track.estimator``), ``track.csv`` also has ``<name>_est`` per estimated
+#: quantity (e.g. ``k_moment_est``, ``k_moment_eff_est``: the estimate the row's input was
+#: computed with) and ``track_solver.csv`` the estimator's update time.
+ESTIMATE_SUFFIX = "_est"
+ESTIMATOR_SOLVER_COLUMNS: tuple[str, ...] = ("estimator_time_s",)
 
 
 def _checked(cols: Mapping[str, np.ndarray], names: tuple[str, ...], path: Path) -> Columns:
@@ -140,7 +145,8 @@ class PlanResult:
 
 # ----------------------------------------------------------------------------- track
 def track_columns(sol: ClosedLoopSolution) -> Columns:
-    """``track.csv`` columns of a closed-loop solution (one row per plant step)."""
+    """``track.csv`` columns of a closed-loop solution (one row per plant step): the SPEC §7
+    columns, then the estimates (``<name>_est``) when there are any."""
     x = sol.x
     cols = {
         "t": sol.t, "X": x[:, 3], "Y": x[:, 4], "psi": x[:, 5],
@@ -149,12 +155,23 @@ def track_columns(sol: ClosedLoopSolution) -> Columns:
         "X_ref": sol.ref[:, 0], "Y_ref": sol.ref[:, 1], "psi_ref": sol.ref[:, 2],
         "e_X": sol.err[:, 0], "e_Y": sol.err[:, 1], "e_psi": sol.err[:, 2],
     }
-    return {k: np.asarray(cols[k], dtype=float) for k in TRACK_COLUMNS}
+    out = {k: np.asarray(cols[k], dtype=float) for k in TRACK_COLUMNS}
+    out.update({f"{k}{ESTIMATE_SUFFIX}": np.asarray(v, dtype=float) for k, v in sol.estimates.items()})
+    return out
+
+
+def estimate_names(track: Mapping[str, np.ndarray]) -> list[str]:
+    """The estimate columns of ``track.csv`` columns (empty without an estimator)."""
+    return [k for k in track if k.endswith(ESTIMATE_SUFFIX)]
 
 
 def solver_columns(sol: ClosedLoopSolution) -> dict[str, np.ndarray]:
-    """``track_solver.csv`` columns (one row per control step)."""
-    out = {k: np.array([row[k] for row in sol.solver_log]) for k in SOLVER_COLUMNS}
+    """``track_solver.csv`` columns (one row per control step), and the estimator's update time
+    when there is one."""
+    names = SOLVER_COLUMNS
+    if sol.solver_log and ESTIMATOR_SOLVER_COLUMNS[0] in sol.solver_log[0]:
+        names = (*names, *ESTIMATOR_SOLVER_COLUMNS)
+    out = {k: np.array([row[k] for row in sol.solver_log]) for k in names}
     out["status"] = np.array([str(row["status"]) for row in sol.solver_log], dtype=str)
     return out
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,18 @@ from scipy.integrate import solve_ivp
 from fishexp import build
 from fishexp.config import ExperimentSpec
 from fishexp.constraints import InputBox
-from fishexp.model import FishModel
+from fishexp.model import FishModel, rk4_step
+from fishexp.tracking import (
+    NMPC,
+    ClosedLoopSolution,
+    ControlProblem,
+    NmpcOptions,
+    Reference,
+    Scenario,
+    simulate_closed_loop,
+    track_metrics,
+)
+from fishexp.tracking.estimation import EkfOptions
 
 Columns = Mapping[str, np.ndarray]
 
@@ -134,3 +146,82 @@ def max_plant_reintegration_error(track: Columns, preset: str, stride: int = 1) 
     """:func:`track_reintegration_error` for a plant of ``preset`` with default parameters."""
     n = len(track["t"])
     return track_reintegration_error(track, spec_of(model={"preset": preset}), rows=(n - 1) // stride)
+
+
+# ----------------------------------------------------------------------------- closed-loop cases
+def open_loop_reference(model: FishModel, inputs: str, pfun: Any, duration: float, dt: float,
+                        x0: Any) -> Reference:
+    """A dynamically feasible reference: ``model`` driven open loop by ``pfun(t)``."""
+
+    def f(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return np.asarray(model.rhs_inputs(x, p, inputs), dtype=float)  # type: ignore[arg-type]
+
+    t = np.arange(0.0, duration + dt / 2, dt)
+    xs = [np.asarray(x0, dtype=float)]
+    for tk in t[:-1]:
+        xs.append(rk4_step(f, xs[-1], pfun(tk), dt, 4))
+    arr = np.array(xs)
+    return Reference(t, arr[:, 3], arr[:, 4], arr[:, 5], p0=tuple(pfun(0.0)),
+                     vx0=arr[0, 0], vy0=arr[0, 1], omega0=arr[0, 2])
+
+
+@dataclass(frozen=True)
+class Case:
+    """A control problem, its solver options and a scenario, with a reference to track (and,
+    for the offset-free NMPC, the estimator's options)."""
+
+    problem: ControlProblem
+    options: NmpcOptions
+    scenario: Scenario
+    ref: Reference
+    estimator: EkfOptions | None = None
+
+    def with_(self, **kw: Any) -> Case:
+        """A copy with fields of the problem, options, scenario or estimator changed, by name
+        (``estimator=...`` replaces the estimator)."""
+        parts: dict[str, dict[str, Any]] = {"problem": {}, "options": {}, "scenario": {}}
+        estimator = kw.pop("estimator", self.estimator)
+        for key, value in kw.items():
+            owner = next((n for n in parts if key in {f.name for f in fields(getattr(self, n))}), None)
+            if owner is None:
+                raise KeyError(key)
+            parts[owner][key] = value
+        return Case(replace(self.problem, **parts["problem"]), replace(self.options, **parts["options"]),
+                    replace(self.scenario, **parts["scenario"]), self.ref, estimator)
+
+    @property
+    def steps_per_sample(self) -> int:
+        return self.scenario.steps_per_sample(self.problem.sample_time)
+
+    def nmpc(self, warm_start: bool = True) -> NMPC:
+        return NMPC(self.problem, self.options, warm_start)
+
+    def run(self, seed: int = 0, **kw: Any) -> ClosedLoopSolution:
+        return simulate_closed_loop(self.problem, self.options, self.scenario, self.ref,
+                                    np.random.default_rng(seed), estimator=self.estimator, **kw)
+
+    def metrics(self, res: ClosedLoopSolution, **kw: Any) -> dict[str, Any]:
+        return track_metrics(self.problem, res, **kw)
+
+
+def weave_alpha(t: float) -> np.ndarray:
+    """A paper_literal tail schedule inside the u box, swinging |alpha0| over 0-35 deg."""
+    return np.array([math.radians(30) * math.sin(2 * math.pi * t / 2.0) + math.radians(5),
+                     math.radians(2.0)])
+
+
+def paper_alpha(duration: float = 2.0, solver: str = "ipopt", **kw: Any) -> Case:
+    """Paper-literal preset, alpha inputs, delta = 0.1 s, a reference the *plant* swims (so only
+    the controller's model is wrong): the offset-free NMPC's test case."""
+    ctrl = fish("paper_literal")
+    ref = open_loop_reference(ctrl.plant(), "alpha", weave_alpha, duration + 2.0, 0.01,
+                              [0.6, 0, 0, 1.0, 1.0, 0])
+    problem = ControlProblem(controller=ctrl, inputs="alpha", box=alpha_box(), sample_time=0.1,
+                             horizon_steps=10, control_horizon_steps=10, substeps=4, Q=0.9, R=0.001,
+                             parametric=None, u_box=None, alpha_box=None)
+    options = NmpcOptions(solver=solver, jit=False, tol=1e-6, rti_iterations=1,  # type: ignore[arg-type]
+                          rti_regularization=0.0)
+    scenario = Scenario(plant=ctrl.plant(), sim_dt=0.005, duration=duration,
+                        initial_offset=(0.02, -0.02, 0.05), current=(0.0, 0.0), noise_std=(0.0,) * 6,
+                        max_consecutive_failures=5)
+    return Case(problem, options, scenario, ref).with_(**kw)

@@ -95,6 +95,9 @@ class ExperimentSpec(Spec):
                           f"{s.alpha_a_deg} is outside constraints.alpha_a_deg")
         if self.plan.inputs == "u" and self.plan.k_moment == "plant":
             raise at_path("plan.k_moment", "the plant's K_moment law needs alpha0: plan with inputs alpha")
+        if self.plan.inputs == "u" and c.alpha_rates_in_u:
+            raise at_path("constraints.alpha_rates_in_u", "the planner does not bound implied alpha rates "
+                          "in the u parametrisation: plan with inputs alpha and u_box_in_alpha instead")
         if self.plan.inputs == "u" or c.u_box_in_alpha:
             from fishexp.model import alpha_to_u
 

@@ -172,6 +172,9 @@ class ConstraintsSpec(Spec):
     u_box_in_alpha: bool = Field(
         False, description="alpha parametrisation (planner and tracker): also keep u(alpha) inside the u1, "
         "u2 box of eq. 45 (an extra nonlinear constraint)")
+    alpha_rates_in_u: bool = Field(
+        False, description="u parametrisation (tracker): also bound the implied |d alpha0/dt|, "
+        "|d alpha_a/dt| by rate (eq. 44) and alpha inside its box (extra nonlinear constraints)")
 
     @field_validator("alpha0_deg", "u1", "u2", "du1", "du2")
     @classmethod

@@ -53,6 +53,68 @@ class NoiseSpec(Spec):
         return np.array([self.vx, self.vy, self.omega, self.X, self.Y, self.psi])
 
 
+EstimatorState = Literal["k_moment", "k_moment_slope", "yaw_bias", "current"]
+DEFAULT_EKF_STATES: tuple[EstimatorState, ...] = ("k_moment", "k_moment_slope")
+Std6 = float | tuple[float, float, float, float, float, float]
+
+
+_YAW_UNIT = ("in units of the largest tail yaw acceleration the input box allows (about 10.6 rad/s^2 on "
+             "the paper spec, 0.17 on the physical one), so one number suits both presets")
+
+
+class EkfInitialStdSpec(Spec):
+    """Prior standard deviation of each estimator state."""
+
+    k_moment: float = Field(0.1, ge=0, description="K_m at |alpha0| = 25 deg [-]")
+    k_moment_slope: float = Field(0.01, ge=0, description="dK_m/d|alpha0| [1/deg]")
+    yaw_bias: float = Field(0.1, ge=0, description=f"yaw acceleration bias on domega/dt, {_YAW_UNIT}")
+    current: float = Field(0.02, ge=0, description="each component of the current [m/s]")
+
+
+class EkfRandomWalkStdSpec(Spec):
+    """Random-walk standard deviation per sqrt(s) of each estimator state."""
+
+    k_moment: float = Field(0.02, ge=0, description="K_m at |alpha0| = 25 deg [1/sqrt(s)]")
+    k_moment_slope: float = Field(1e-3, ge=0, description="dK_m/d|alpha0| [1/(deg sqrt(s))]")
+    yaw_bias: float = Field(0.05, ge=0, description=f"yaw acceleration bias per sqrt(s), {_YAW_UNIT}")
+    current: float = Field(0.002, ge=0, description="each component of the current [m/s/sqrt(s)]")
+
+
+class EkfSpec(Spec):
+    """The offset-free NMPC's extended Kalman filter (``track.estimator: ekf``, SPEC §5)."""
+
+    states: list[EstimatorState] = Field(
+        default_factory=lambda: list(DEFAULT_EKF_STATES), min_length=1,
+        description="what the filter estimates: k_moment (K_m at |alpha0| = 25 deg), k_moment_slope "
+        "(dK_m/d|alpha0| per deg: with k_moment the plant's affine law), yaw_bias (rad/s^2 on "
+        "domega/dt), current (m/s on dX/dt, dY/dt)")
+    initial_std: EkfInitialStdSpec = Field(default_factory=EkfInitialStdSpec)
+    random_walk_std: EkfRandomWalkStdSpec = Field(default_factory=EkfRandomWalkStdSpec)
+    process_std: Std6 = Field(
+        (1e-3, 1e-3, 1e-2, 1e-4, 1e-4, 1e-3),
+        description="model error per sqrt(s) on vx, vy, omega, X, Y, psi")
+    measurement_std: Std6 = Field(
+        (1e-5, 1e-5, 1e-4, 1e-6, 1e-6, 1e-5),
+        description="floor of the measurement std on the six states (track.noise is added in quadrature)")
+    filtered_state: bool = Field(True, description="the NMPC starts from the filtered state "
+                                 "(false: from the raw measurement)")
+    smoothing_deg: float = Field(
+        2.0, ge=0, description="|alpha0| in the predicted K_m law smoothed as sqrt(alpha0^2 + eps^2), eps "
+        "in deg: eq. 17's K_m < 0 below 0.88 deg makes the yaw moment non-monotone (a trap at 0.44 deg)")
+
+    @field_validator("states")
+    @classmethod
+    def _distinct(cls, v: list[str]) -> list[str]:
+        return list(dict.fromkeys(v))
+
+    @field_validator("process_std", "measurement_std")
+    @classmethod
+    def _non_negative(cls, v: Std6) -> Std6:
+        if any(x < 0 for x in ([v] if isinstance(v, int | float) else v)):
+            raise ValueError(f"standard deviations must be >= 0, got {v}")
+        return v
+
+
 class TrackSpec(Spec):
     inputs: Literal["alpha", "u"] = Field("alpha", description="input parametrisation (default: as the plan)")
     horizon: float = Field(15.0, gt=0, description="prediction horizon Tp [s]")
@@ -77,6 +139,11 @@ class TrackSpec(Spec):
     rti_regularization: float = Field(
         0.0, ge=0, description="rti: Levenberg-Marquardt damping rho I added to the Gauss-Newton Hessian "
         "(0 = plain RTI; 0.2 tracked best on the physical preset, see benchmarks/README.md)")
+
+    estimator: Literal["none", "ekf"] = Field(
+        "none", description="offset-free NMPC: none (the paper's controller) or ekf (an extended Kalman "
+        "filter of the plant mismatch, track.ekf, that the NMPC predicts with)")
+    ekf: EkfSpec = Field(default_factory=EkfSpec)
 
     _q = field_validator("Q", "R")(classmethod(lambda cls, v: non_negative_weights(v)))
 

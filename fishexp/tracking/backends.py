@@ -21,7 +21,7 @@ from fishexp.tracking.problem import ControlProblem
 from fishexp.tracking.transcription import NP, NZ, Transcription
 
 #: Bumped whenever the transcription changes, so stale compiled code is never loaded.
-FORMULATION_VERSION = 2
+FORMULATION_VERSION = 3
 
 #: ipopt options of a primal-dual warm start (only used when multipliers are passed).
 IPOPT_WARM_OPTIONS: dict[str, Any] = {
@@ -189,7 +189,7 @@ class RtiBackend(Backend):
         self.qp = ca.conic(
             "rti", "hpipm", {"h": self.qp_data.sparsity_out(0), "a": self.qp_data.sparsity_out(2)},
             {
-                "N": n, "nx": [NZ] * (n + 1), "nu": [NP] * n + [0], "ng": [NP] * n + [0],
+                "N": n, "nx": [NZ] * (n + 1), "nu": [NP] * n + [0], "ng": [NP + tr.n_extra] * n + [0],
                 "hpipm": {"mode": "speed_abs", "iter_max": 100}, "error_on_fail": False,
                 "print_time": False,
             },

@@ -17,7 +17,9 @@ import numpy as np
 from fishexp import interrupts
 from fishexp.model import both_parametrisations, rk4_step, u_to_alpha
 from fishexp.tracking.controller import NMPC
+from fishexp.tracking.estimation import EKF, EkfOptions
 from fishexp.tracking.options import NmpcOptions
+from fishexp.tracking.parametric import THETA_NAMES, effective_k_moment
 from fishexp.tracking.problem import ControlProblem
 from fishexp.tracking.reference import Reference
 from fishexp.tracking.scenario import Scenario
@@ -34,7 +36,10 @@ class ClosedLoopSolution:
     Input row ``i`` is the input applied on ``[t_i, t_{i+1})``; the last row repeats the one
     before it. ``p`` holds the inputs in the problem's parametrisation, and all four of
     ``alpha0, alpha_a, u1, u2`` are given. ``solver_log`` has one dict per control step (keys
-    ``step, t, solve_time_s, iterations, status, cost, success``).
+    ``step, t, solve_time_s, iterations, status, cost, success``, and ``estimator_time_s`` with
+    an estimator). ``estimates`` (with an estimator): per row, the estimated ``theta`` entries
+    (:mod:`fishexp.tracking.parametric`) the row's input was computed with, by name, and
+    ``k_moment_eff`` (the estimated ``K_m`` at the applied bias) when ``K_m`` is estimated.
     """
 
     t: np.ndarray
@@ -51,6 +56,7 @@ class ClosedLoopSolution:
     solver_log: list[dict[str, Any]] = field(default_factory=list)
     build_time_s: float = 0.0
     compile_time_s: float = 0.0
+    estimates: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def n_failures(self) -> int:
@@ -85,6 +91,7 @@ def simulate_closed_loop(
     rng: np.random.Generator,
     progress: Callable[[int, int], None] | None = None,
     controller: NMPC | None = None,
+    estimator: EkfOptions | None = None,
 ) -> ClosedLoopSolution:
     """Track ``reference`` with the NMPC against the plant.
 
@@ -103,6 +110,9 @@ def simulate_closed_loop(
         Called as ``progress(step, n_steps)`` after each control step.
     controller
         An existing :class:`NMPC` to use (e.g. with a patched solver); by default a new one.
+    estimator
+        Offset-free NMPC (needs ``problem.parametric``): an EKF of the plant's mismatch, updated
+        from each measurement; the NMPC starts from its state and predicts with its ``theta``.
 
     Raises
     ------
@@ -130,6 +140,10 @@ def simulate_closed_loop(
     consecutive = 0
     psi_meas_prev: float | None = None
     row = 0
+    ekf = None
+    if estimator is not None:
+        ekf = EKF(problem, estimator, noise)
+        thetas = np.empty((n_ctrl, len(ekf.theta0)))
     for j in range(n_ctrl):
         tj = j * delta
         x_meas = x + noise * rng.standard_normal(6) if noise.any() else x.copy()
@@ -138,13 +152,21 @@ def simulate_closed_loop(
             x_meas[5] = psi_meas_prev + _wrap(x_meas[5] - psi_meas_prev)
         psi_meas_prev = float(x_meas[5])
         ref_nodes = reference.pose(tj + delta * np.arange(1, n_h + 1))
-        res = nmpc.step(x_meas, p_prev, ref_nodes)
+        est = None
+        if ekf is not None:
+            est = ekf.update(x_meas, None if j == 0 else p_prev)
+            thetas[j] = est.theta
+            res = nmpc.step(est.x, p_prev, ref_nodes, theta=est.theta)
+        else:
+            res = nmpc.step(x_meas, p_prev, ref_nodes)
         interrupts.check()  # Ctrl-C inside the solver makes it return as a failed solve
         consecutive = 0 if res.success else consecutive + 1
         log.append({
             "step": j, "t": tj, "solve_time_s": res.solve_time_s, "iterations": res.iterations,
             "status": res.status, "cost": res.cost, "success": res.success,
         })
+        if est is not None:
+            log[-1]["estimator_time_s"] = est.time_s
         if consecutive > scenario.max_consecutive_failures:
             raise TrackingError(
                 f"NMPC solver ({options.solver}) failed {consecutive} times in a row at "
@@ -166,9 +188,16 @@ def simulate_closed_loop(
     ref = reference.pose(t)
     err = xs[:, 3:6] - ref
     cols = both_parametrisations(ps, problem.inputs)
+    estimates: dict[str, np.ndarray] = {}
+    if ekf is not None and estimator is not None:
+        per_row = thetas[np.minimum(np.arange(m + 1) // ratio, n_ctrl - 1)]  # control step of each row
+        for name in estimator.states:
+            estimates[name] = per_row[:, THETA_NAMES.index(name)]
+        if {"k_moment", "k_moment_slope"} & set(estimator.states):
+            estimates["k_moment_eff"] = effective_k_moment(per_row, cols["alpha0"])
     return ClosedLoopSolution(
         t=t, x=xs, p=ps, alpha0=cols["alpha0"], alpha_a=cols["alpha_a"], u1=cols["u1"],
         u2=cols["u2"], ref=ref, err=err, inputs=problem.inputs, sample_time=delta,
         solver_log=log, build_time_s=nmpc.backend.build_time_s,
-        compile_time_s=nmpc.backend.compile_time_s,
+        compile_time_s=nmpc.backend.compile_time_s, estimates=estimates,
     )

@@ -11,6 +11,7 @@ import numpy as np
 
 from fishexp.tracking.backends import build_backend
 from fishexp.tracking.options import NmpcOptions
+from fishexp.tracking.parametric import theta_nominal
 from fishexp.tracking.problem import ControlProblem
 from fishexp.tracking.transcription import NP, NZ
 
@@ -53,6 +54,7 @@ class NMPC:
         self._w: np.ndarray | None = None  # current guess (shifted last solution)
         self._lam: dict[str, np.ndarray] | None = None
         self._plan: np.ndarray | None = None  # (N, 2) inputs of the last plan, shifted
+        self._theta: np.ndarray | None = None  # parametric model's theta of the last step
         self.n_solves = 0
 
     # ------------------------------------------------------------------ warm start
@@ -76,25 +78,28 @@ class NMPC:
         new[: (n - 1) * b] = w[b : n * b]  # stages 1..N-1 -> 0..N-2
         new[(n - 1) * b : (n - 1) * b + NZ] = w[n * b : n * b + NZ]  # z_N -> z_{N-1}
         new[lay.u(n - 1)] = w[lay.u(n - 1)]  # last input held
-        zn = np.asarray(self.backend.tr.F(w[lay.z(n)], w[lay.u(n - 1)])).ravel()
+        theta = [self._theta] if self.backend.tr.n_theta and self._theta is not None else []
+        zn = np.asarray(self.backend.tr.F(w[lay.z(n)], w[lay.u(n - 1)], *theta)).ravel()
         # Extend the prediction by one interval under the held input, unless RK4 diverges there.
         new[lay.z(n)] = zn if np.all(np.isfinite(zn)) else w[lay.z(n)]
         self._w = new
         if self._lam is not None:
             lx, lg = self._lam["lam_x"].copy(), self._lam["lam_g"].copy()
+            bg = lay.g_stage
             lx[: (n - 1) * b] = self._lam["lam_x"][b : n * b]
-            lg[: (n - 1) * b] = self._lam["lam_g"][b : n * b]
+            lg[: (n - 1) * bg] = self._lam["lam_g"][bg : n * bg]
             self._lam = {"lam_x": lx, "lam_g": lg}
         if self._plan is not None:
             self._plan = np.vstack([self._plan[1:], self._plan[-1:]])
 
     def reset(self) -> None:
         """Forget the previous solution (the next step starts cold)."""
-        self._w = self._lam = self._plan = None
+        self._w = self._lam = self._plan = self._theta = None
         self.n_solves = 0
 
     # ------------------------------------------------------------------ one control step
-    def step(self, x_meas: np.ndarray, p_prev: np.ndarray, ref_nodes: np.ndarray) -> StepResult:
+    def step(self, x_meas: np.ndarray, p_prev: np.ndarray, ref_nodes: np.ndarray,
+             theta: np.ndarray | None = None) -> StepResult:
         """Solve the OCP from the measured state and return the input for the next interval.
 
         Parameters
@@ -105,6 +110,10 @@ class NMPC:
             Input applied on the previous interval (rate limits are relative to it).
         ref_nodes
             Reference poses at the shooting nodes ``1..N``, shape ``(N, 3)``.
+        theta
+            Parameters of the offset-free prediction model (:mod:`fishexp.tracking.parametric`),
+            only with ``problem.parametric``; ``None`` there: the nominal ones (the simplified
+            model).
 
         Returns
         -------
@@ -134,6 +143,13 @@ class NMPC:
         lbw[lay.z(0)] = ubw[lay.z(0)] = z0
         w0 = np.clip(w0, lbw, ubw)
         P = np.asarray(ref_nodes, dtype=float).reshape(-1)
+        if self.backend.tr.n_theta:
+            if theta is None:
+                theta = theta_nominal(self.problem.controller)
+            self._theta = np.asarray(theta, dtype=float).reshape(-1)
+            P = np.concatenate([P, self._theta])
+        elif theta is not None:
+            raise ValueError("theta needs a control problem with the parametric model")
         if not self._finite_at(w0, P):
             # The shifted prediction diverges somewhere (RK4 outside its stability region):
             # restart from the measurement held over the horizon.

@@ -21,6 +21,16 @@ def _rates(result: ClosedLoopSolution) -> np.ndarray:
     return np.diff(held, axis=0) / result.sample_time
 
 
+def _max_alpha_rate(result: ClosedLoopSolution) -> float:
+    """Largest implied alpha rate (rad/s) between consecutive control periods, whatever the
+    parametrisation (eq. 44 allows pi/2)."""
+    if result.t.size < 2:
+        return 0.0
+    step = max(1, round(result.sample_time / (result.t[1] - result.t[0])))
+    a = np.stack([result.alpha0[:-1:step], result.alpha_a[:-1:step]], axis=1)
+    return float(np.abs(np.diff(a, axis=0)).max(initial=0.0) / result.sample_time)
+
+
 def track_metrics(
     problem: ControlProblem, result: ClosedLoopSolution, basis: Any = None, phi: Any = None
 ) -> dict[str, Any]:
@@ -31,6 +41,12 @@ def track_metrics(
     ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) is given, with ``phi``
     the PDF coefficients ``phi_k`` it expects; otherwise it is ``None``.
     Violations and effort are measured on the applied (written) inputs.
+
+    ``max_alpha_rate`` (rad/s) is the largest
+    implied ``|d alpha0/dt|, |d alpha_a/dt|`` between consecutive control periods;
+    ``max_u_box_violation`` (with ``problem.u_box``) the largest excess of ``u(alpha)`` over it.
+    With an estimator, ``estimator_time_median_s`` / ``_max_s`` time its update and
+    ``step_time_median_s`` the solver call plus the update.
     """
     t = result.t
     e = result.err
@@ -65,7 +81,16 @@ def track_metrics(
         "max_rate_violation": problem.box.rate_violation(rates) if rates.size else 0.0,
         "control_effort": effort,
         "ergodic_metric": None,
+        "max_alpha_rate": _max_alpha_rate(result),
     }
+    if problem.u_box is not None:
+        metrics["max_u_box_violation"] = problem.u_box.violation(u)
+    est_times = np.array([r["estimator_time_s"] for r in result.solver_log
+                          if "estimator_time_s" in r], dtype=float)
+    if est_times.size:
+        metrics["estimator_time_median_s"] = float(np.median(est_times))
+        metrics["estimator_time_max_s"] = float(est_times.max())
+        metrics["step_time_median_s"] = float(np.median(times[: est_times.size] + est_times))
     if basis is not None:
         if phi is None:
             raise ValueError("track_metrics: the ergodic metric needs phi (the PDF coefficients)")

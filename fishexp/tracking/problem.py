@@ -10,7 +10,9 @@ from typing import Any
 import numpy as np
 
 from fishexp.constraints import InputBox
+from fishexp.input_limits import UBox
 from fishexp.model import FishModel, Inputs
+from fishexp.tracking.parametric import ParametricModel
 
 Matrix = tuple[tuple[float, ...], ...]
 
@@ -52,6 +54,17 @@ class ControlProblem:
     Q, R
         Weights on ``e = [X, Y, psi] - ref`` (3x3) and on ``u = (u1, u2)`` (2x2); a scalar means a
         multiple of the identity, a vector a diagonal.
+    parametric
+        Offset-free NMPC: predict with the parametric model whose ``theta`` is an NLP parameter
+        (:mod:`fishexp.tracking.parametric`, updated by an estimator); ``None``: the paper's
+        controller (the simplified model).
+    u_box
+        With ``alpha`` inputs, keep ``u(alpha)`` inside this box (eq. 45): stage rows.
+    alpha_box
+        With ``u`` inputs, keep the implied ``alpha`` inside this alpha box and its changes within
+        its rate limit times ``sample_time`` (eq. 44): stage rows.
+
+    Every field is part of the generated code, so all of them key the JIT cache.
     """
 
     controller: FishModel
@@ -63,6 +76,9 @@ class ControlProblem:
     substeps: int
     Q: Any
     R: Any
+    parametric: ParametricModel | None
+    u_box: UBox | None
+    alpha_box: InputBox | None
 
     def __post_init__(self) -> None:
         # Invariants between the pieces; value ranges are checked by the spec.
@@ -71,5 +87,9 @@ class ControlProblem:
         if not 1 <= self.control_horizon_steps <= self.horizon_steps:
             raise ValueError(f"control_horizon_steps must be in [1, {self.horizon_steps}], "
                              f"got {self.control_horizon_steps}")
+        if self.u_box is not None and self.inputs != "alpha":
+            raise ValueError("u_box is an extra constraint of the alpha parametrisation")
+        if self.alpha_box is not None and (self.inputs != "u" or self.alpha_box.inputs != "alpha"):
+            raise ValueError("alpha_box is an alpha InputBox, an extra constraint of the u parametrisation")
         object.__setattr__(self, "Q", weight_matrix(self.Q, 3, "Q"))
         object.__setattr__(self, "R", weight_matrix(self.R, 2, "R"))

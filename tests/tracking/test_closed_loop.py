@@ -3,87 +3,35 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 from fishexp.constraints import InputBox
 from fishexp.jitcache import compiled_library, hash_key
-from fishexp.model import alpha_to_u, rk4_step
+from fishexp.model import alpha_to_u
 from fishexp.results import SOLVER_COLUMNS, TRACK_COLUMNS, solver_columns, track_columns
 from fishexp.tracking import (
     NMPC,
-    ClosedLoopSolution,
     ControlProblem,
     NmpcOptions,
     Reference,
     Scenario,
     TrackingError,
-    simulate_closed_loop,
     track_metrics,
 )
 from fishexp.tracking.stability import stable_substeps
-from tests.helpers import alpha_box, fish, max_plant_reintegration_error, u_box
+from tests.helpers import Case, alpha_box, fish, max_plant_reintegration_error, open_loop_reference, u_box
 
 
 # ---------------------------------------------------------------------------- scenarios
-def open_loop_reference(model, inputs, pfun, duration, dt, x0) -> Reference:
-    """A dynamically feasible reference: the controller model driven open loop."""
-
-    def f(x, p):
-        return np.asarray(model.rhs_inputs(x, p, inputs), dtype=float)
-
-    t = np.arange(0.0, duration + dt / 2, dt)
-    xs = [np.asarray(x0, dtype=float)]
-    for tk in t[:-1]:
-        xs.append(rk4_step(f, xs[-1], pfun(tk), dt, 4))
-    xs = np.array(xs)
-    return Reference(t, xs[:, 3], xs[:, 4], xs[:, 5], p0=tuple(pfun(0.0)),
-                     vx0=xs[0, 0], vy0=xs[0, 1], omega0=xs[0, 2])
-
-
-@dataclass(frozen=True)
-class Case:
-    """A control problem, its solver options and a scenario, with a reference to track."""
-
-    problem: ControlProblem
-    options: NmpcOptions
-    scenario: Scenario
-    ref: Reference
-
-    def with_(self, **kw: Any) -> Case:
-        """A copy with fields of the problem, options or scenario changed, by name."""
-        parts = {"problem": {}, "options": {}, "scenario": {}}
-        for key, value in kw.items():
-            owner = next((n for n in parts if key in {f.name for f in fields(getattr(self, n))}), None)
-            if owner is None:
-                raise KeyError(key)
-            parts[owner][key] = value
-        return Case(replace(self.problem, **parts["problem"]), replace(self.options, **parts["options"]),
-                    replace(self.scenario, **parts["scenario"]), self.ref)
-
-    @property
-    def steps_per_sample(self) -> int:
-        return self.scenario.steps_per_sample(self.problem.sample_time)
-
-    def nmpc(self, warm_start: bool = True) -> NMPC:
-        return NMPC(self.problem, self.options, warm_start)
-
-    def run(self, seed: int = 0, **kw: Any) -> ClosedLoopSolution:
-        return simulate_closed_loop(self.problem, self.options, self.scenario, self.ref,
-                                    np.random.default_rng(seed), **kw)
-
-    def metrics(self, res: ClosedLoopSolution) -> dict[str, Any]:
-        return track_metrics(self.problem, res)
-
-
 def _case(ctrl, inputs, box, ref, sample_time, horizon_steps, substeps, solver, duration, offset, kw):
     problem = ControlProblem(controller=ctrl, inputs=inputs, box=box, sample_time=sample_time,
                              horizon_steps=horizon_steps, control_horizon_steps=horizon_steps,
-                             substeps=substeps, Q=0.9, R=0.001)
+                             substeps=substeps, Q=0.9, R=0.001, parametric=None, u_box=None,
+                             alpha_box=None)
     options = NmpcOptions(solver=solver, jit=False, tol=1e-6, rti_iterations=1, rti_regularization=0.0)
     scenario = Scenario(plant=ctrl.plant(), sim_dt=sample_time / 20, duration=duration,
                         initial_offset=offset, current=(0.0, 0.0), noise_std=(0.0,) * 6,
