@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -243,10 +244,24 @@ def scenario(spec: ExperimentSpec) -> Scenario:
     )
 
 
-def reference_from_plan(plan: dict[str, np.ndarray], inputs: str) -> Reference:
-    """The tracker's reference from the columns of a ``plan.csv``."""
-    from fishexp.tracking import Reference
+def reference_from_plan(spec: ExperimentSpec, plan: Mapping[str, np.ndarray]) -> Reference:
+    """The tracker's reference from the columns of a ``plan.csv``.
 
-    p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
-    return Reference(t=plan["t"], X=plan["X"], Y=plan["Y"], psi=plan["psi"], p0=p0,
+    With ``track.reference_end: swim`` (SPEC §5) it continues past the plan's end through the
+    planner's model (:func:`fishexp.tracking.reference.continue_plan`) for as long as the run and
+    its last prediction horizon need; ``hold`` holds the last pose.
+    """
+    from fishexp.tracking import Reference
+    from fishexp.tracking.reference import continue_plan
+
+    tr = spec.track
+    p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if tr.inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
+    cols: Mapping[str, np.ndarray] = plan
+    if tr.reference_end == "swim":
+        t = np.asarray(plan["t"], dtype=float)
+        t_end = float(t[-1])
+        dt = float(t[-1] - t[-2]) if t.size > 1 else spec.plan.dt
+        extra = max(0.0, (tr.duration or t_end) - t_end) + tr.horizon + 2 * tr.sample_time
+        cols = continue_plan(plan, planner_model(spec), dt, spec.plan.substeps, extra)
+    return Reference(t=cols["t"], X=cols["X"], Y=cols["Y"], psi=cols["psi"], p0=p0,
                      vx0=float(plan["vx"][0]), vy0=float(plan["vy"][0]), omega0=float(plan["omega"][0]))

@@ -120,7 +120,7 @@ def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
 def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
     from fishexp import tracking as tr
 
-    reference = build.reference_from_plan(plan.data, tracking.problem.inputs)
+    reference = build.reference_from_plan(spec, plan.data)
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,
@@ -129,7 +129,9 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
     except tr.TrackingError as exc:
         raise ComputationError(f"tracking failed: {exc}") from None
     basis, phi = build.ergodic_target(spec)
-    metrics = tr.track_metrics(tracking.problem, solution, basis, phi)
+    # Scored over the plan's [0, T] (SPEC §5): past T the reference is the plan's continuation.
+    metrics = tr.track_metrics(tracking.problem, solution, basis, phi,
+                               score_until=float(plan.data["t"][-1]))
     metrics.update(build_time_s=solution.build_time_s, compile_time_s=solution.compile_time_s)
     return TrackResult.from_solution(solution, metrics, plan, spec)
 

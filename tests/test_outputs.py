@@ -133,14 +133,19 @@ def test_track_csv_is_a_true_plant_trajectory(run_dir) -> None:
 
 
 def test_track_metrics_recomputed_from_track_csv(run_dir) -> None:
+    """The error metrics are scored over the plan's [0, T] (SPEC §5), whatever the duration."""
     out, _ = run_dir
     tr = read_csv(out / "track.csv")
+    T = read_csv(out / "plan.csv")["t"][-1]
     m = json.loads((out / "metrics.json").read_text())["track"]
-    e = np.hypot(tr["X"] - tr["X_ref"], tr["Y"] - tr["Y_ref"])
     np.testing.assert_allclose(tr["e_X"], tr["X"] - tr["X_ref"], atol=1e-12)
+    scored = tr["t"] <= T + 1e-9
+    t = tr["t"][scored]
+    e = np.hypot(tr["X"] - tr["X_ref"], tr["Y"] - tr["Y_ref"])[scored]
     assert m["rmse_position"] == pytest.approx(math.sqrt(np.mean(e**2)), rel=1e-9)
-    late = tr["t"] >= tr["t"][-1] / 2
+    late = t >= t[-1] / 2
     assert m["rmse_position_late"] == pytest.approx(math.sqrt(np.mean(e[late] ** 2)), rel=1e-9)
+    assert m["final_position_error"] == pytest.approx(e[-1], rel=1e-9)
     assert m["solver_failures"] == 0
 
 

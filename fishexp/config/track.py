@@ -144,6 +144,9 @@ class TrackSpec(Spec):
         "none", description="offset-free NMPC: none (the paper's controller) or ekf (an extended Kalman "
         "filter of the plant mismatch, track.ekf, that the NMPC predicts with)")
     ekf: EkfSpec = Field(default_factory=EkfSpec)
+    reference_end: Literal["swim", "hold"] = Field(
+        "swim", description="past the plan's end the reference keeps swimming (the plan's last inputs "
+        "held through the planner's model, SPEC §5) or holds the final pose (the old behaviour)")
 
     _q = field_validator("Q", "R")(classmethod(lambda cls, v: non_negative_weights(v)))
 

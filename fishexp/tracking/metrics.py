@@ -32,7 +32,8 @@ def _max_alpha_rate(result: ClosedLoopSolution) -> float:
 
 
 def track_metrics(
-    problem: ControlProblem, result: ClosedLoopSolution, basis: Any = None, phi: Any = None
+    problem: ControlProblem, result: ClosedLoopSolution, basis: Any = None, phi: Any = None,
+    score_until: float | None = None,
 ) -> dict[str, Any]:
     """SPEC §7 ``track.*`` metrics of a closed-loop run.
 
@@ -40,9 +41,11 @@ def track_metrics(
     :data:`SETTLE_THRESHOLD_M` until the end (``0.0`` if always below, ``None`` if never).
     ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) is given, with ``phi``
     the PDF coefficients ``phi_k`` it expects; otherwise it is ``None``.
-    Violations and effort are measured on the applied (written) inputs.
+    Violations and effort are measured on the applied (written) inputs, over every row.
 
-    ``max_alpha_rate`` (rad/s) is the largest
+    ``score_until`` (the plan's ``T``, SPEC §5): the error metrics (RMSE, late RMSE over the
+    second half of ``[0, T]``, final and max error, settle time) use the rows with
+    ``t <= score_until`` only; ``None``: every row. ``max_alpha_rate`` (rad/s) is the largest
     implied ``|d alpha0/dt|, |d alpha_a/dt|`` between consecutive control periods;
     ``max_u_box_violation`` (with ``problem.u_box``) the largest excess of ``u(alpha)`` over it.
     With an estimator, ``estimator_time_median_s`` / ``_max_s`` time its update and
@@ -50,6 +53,9 @@ def track_metrics(
     """
     t = result.t
     e = result.err
+    if score_until is not None:
+        keep = t <= score_until + 1e-9 * max(1.0, abs(score_until))
+        t, e = t[keep], e[keep]
     pos = np.hypot(e[:, 0], e[:, 1])
     late = t >= t[-1] / 2
     above = np.nonzero(pos >= SETTLE_THRESHOLD_M)[0]
@@ -64,7 +70,7 @@ def track_metrics(
     u = np.stack([result.u1, result.u2], axis=1)
     Rm = np.asarray(problem.R)
     stage = np.einsum("ij,jk,ik->i", u, Rm, u)
-    dt = np.diff(t)
+    dt = np.diff(result.t)
     effort = float(np.sum(stage[:-1] * dt))  # rows are held over [t_i, t_{i+1})
     metrics: dict[str, Any] = {
         "rmse_position": float(np.sqrt(np.mean(pos**2))),

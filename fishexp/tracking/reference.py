@@ -1,11 +1,15 @@
-"""The trajectory the NMPC tracks (SPEC §5)."""
+"""The trajectory the NMPC tracks (SPEC §5), and its continuation past the plan's end."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from fishexp.model import FishModel, rk4_step
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,3 +61,43 @@ class Reference:
     def initial_state(self) -> np.ndarray:
         """The plan's initial state ``[vx, vy, omega, X, Y, psi]``."""
         return np.array([self.vx0, self.vy0, self.omega0, self.X[0], self.Y[0], self.psi[0]])
+
+
+PLAN_STATE = ("vx", "vy", "omega", "X", "Y", "psi")
+
+
+def continue_plan(
+    plan: Mapping[str, np.ndarray], model: FishModel, dt: float, substeps: int, extra_time: float
+) -> dict[str, np.ndarray]:
+    """The plan's columns ``t, vx, vy, omega, X, Y, psi`` continued by ``extra_time`` seconds
+    (SPEC §5: past the plan's end the reference keeps swimming).
+
+    A fish cannot stop on a point: a reference that holds the final pose makes the controller turn
+    back in the last ``Tp`` of the run (measured: ~1 cm error until 4.8 s, then 29 cm at 5 s on the
+    paper spec with plant = controller model). From the plan's last state, the plan's last
+    ``(alpha0, alpha_a)`` are held (the same inputs as its last ``(u1, u2)``) through ``model`` (the
+    planner's), ``ceil(extra_time / dt)`` samples of RK4 with ``substeps`` steps each: the
+    continuation is what the plan would have done next. Returns the plan's samples followed by
+    the new ones; the continuation stops early rather than hand a non-finite pose on.
+    """
+    t = np.asarray(plan["t"], dtype=float)
+    if extra_time <= 0:
+        return {k: np.asarray(plan[k], dtype=float) for k in ("t", *PLAN_STATE)}
+    a = np.array([float(plan["alpha0"][-1]), float(plan["alpha_a"][-1])])
+
+    def f(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return np.asarray(model.rhs(x, p[0], p[1]), dtype=float)
+
+    n_extra = math.ceil(extra_time / dt - 1e-9)
+    x = np.array([float(plan[k][-1]) for k in PLAN_STATE])
+    rows = []
+    for _ in range(n_extra):
+        x = rk4_step(f, x, a, dt, substeps)
+        if not np.all(np.isfinite(x)):
+            break
+        rows.append(x)
+    ext = np.array(rows).reshape(-1, 6)
+    out = {"t": np.concatenate([t, t[-1] + dt * np.arange(1, len(ext) + 1)])}
+    for i, k in enumerate(PLAN_STATE):
+        out[k] = np.concatenate([np.asarray(plan[k], dtype=float), ext[:, i]])
+    return out
