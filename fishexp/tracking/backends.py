@@ -159,6 +159,11 @@ class RtiBackend(Backend):
     The QP in the step ``dw`` around the guess ``w``: ``min 1/2 dw^T H dw + g^T dw`` with
     ``H = 2 J_r^T J_r``, ``g = 2 J_r^T r`` (Gauss-Newton on the least-squares cost), constraints
     linearised ``lbg <= g(w) + J_g dw <= ubg`` and bounds shifted by ``w``.
+
+    The QP data (compiled with ``jit``) and the hpipm solve are composed into one CasADi function,
+    called through a ``FunctionBuffer`` on preallocated numpy arrays: the same numbers as calling
+    them one after the other, without the ``DM`` conversions between them (measured ~20-30% of a
+    JIT step on the paper spec).
     """
 
     def __init__(self, problem: ControlProblem, options: NmpcOptions) -> None:
@@ -194,26 +199,45 @@ class RtiBackend(Backend):
                 "print_time": False,
             },
         )
+        self._buffered_step(tr)
         self.build_time_s = time.perf_counter() - t0
+
+    def _buffered_step(self, tr: Transcription) -> None:
+        """``rti_step(w, P, lbw, ubw) -> (w + dw, lam_x, lam_a, cost)`` and its buffer."""
+        import casadi as ca
+
+        nw, ng, npar = tr.w.numel(), tr.layout.ng, tr.P.numel()
+        w, P = ca.MX.sym("w", nw), ca.MX.sym("P", npar)
+        lbw, ubw = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw)
+        H, grad, A, gval, f0 = self.qp_data(w, P)
+        # Relative bounds; an infinite bound stays infinite (hpipm replaces it by a large number).
+        sol = self.qp(h=H, g=grad, a=A, lba=ca.DM(tr.lbg) - gval, uba=ca.DM(tr.ubg) - gval,
+                      lbx=lbw - w, ubx=ubw - w)
+        # The cost of the Gauss-Newton model at the new point.
+        self.step_fn = ca.Function("rti_step", [w, P, lbw, ubw],
+                                   [w + sol["x"], sol["lam_x"], sol["lam_a"], f0 + sol["cost"]])
+        buffer: tuple[Any, Any] = self.step_fn.buffer()
+        self._buf, self._eval = buffer
+        self._args = [np.zeros(nw), np.zeros(npar), np.zeros(nw), np.zeros(nw)]
+        self._res = [np.zeros(nw), np.zeros(nw), np.zeros(ng), np.zeros(1)]
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, a.data)
+        for i, a in enumerate(self._res):
+            self._buf.set_res(i, a.data)
 
     def solve(
         self, w0: np.ndarray, lam: dict[str, np.ndarray] | None, P: np.ndarray,
         lbw: np.ndarray, ubw: np.ndarray,
     ) -> SolveOut:
-        tr = self.tr
-        H, grad, A, gval, f0 = self.qp_data(w0, P)
-        gval = np.asarray(gval).ravel()
-        # Relative bounds; an infinite bound stays infinite (hpipm replaces it by a large number).
+        a = self._args
+        a[0][:], a[1][:], a[2][:], a[3][:] = w0, P, lbw, ubw
         with np.errstate(invalid="ignore"):
-            lbx, ubx = lbw - w0, ubw - w0
-        sol = self.qp(h=H, g=grad, a=A, lba=tr.lbg - gval, uba=tr.ubg - gval, lbx=lbx, ubx=ubx)
-        st = self.qp.stats()
-        dw = np.asarray(sol["x"]).ravel()
-        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(dw)))
-        cost = float(f0) + float(sol["cost"])  # cost of the Gauss-Newton model at the new point
-        lam_out = {"lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_a"]).ravel()}
-        status = str(st.get("return_status", ""))
-        return w0 + dw, lam_out, ok, status, 1, cost
+            self._eval()
+        st = self._buf.stats()
+        w_new = self._res[0].copy()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w_new)))
+        lam_out = {"lam_x": self._res[1].copy(), "lam_g": self._res[2].copy()}
+        return w_new, lam_out, ok, str(st.get("return_status", "")), 1, float(self._res[3][0])
 
 
 def _gen_function(fun: Any, path: Path) -> None:
