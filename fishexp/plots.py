@@ -179,20 +179,45 @@ def convergence_figure(iterations: Columns) -> Any:
     return fig
 
 
-def errors_figure(track: Columns) -> Any:
-    """Position and heading errors over time."""
-    fig, axes = _subplots(2, 1, figsize=(10, 5), sharex=True)
+def errors_figure(track: Columns, t_end: float | None = None) -> Any:
+    """Position and heading errors over time, and the position error on a log scale (the
+    convergence); ``t_end`` (the plan's T) is marked when the run goes past it."""
+    fig, axes = _subplots(3, 1, figsize=(10, 7), sharex=True)
     t = track["t"]
+    pos = np.hypot(track["e_X"], track["e_Y"])
     axes[0].plot(t, track["e_X"], label="e_X")
     axes[0].plot(t, track["e_Y"], label="e_Y")
-    axes[0].plot(t, np.hypot(track["e_X"], track["e_Y"]), "k", lw=1, label="|e_pos|")
+    axes[0].plot(t, pos, "k", lw=1, label="|e_pos|")
     axes[0].set(ylabel="position error [m]")
     axes[0].legend()
     axes[1].plot(t, track["e_psi"])
-    axes[1].set(xlabel="t [s]", ylabel="heading error [rad]")
+    axes[1].set(ylabel="heading error [rad]")
+    axes[2].semilogy(t, np.maximum(pos, 1e-6), "k", lw=1)
+    axes[2].set(xlabel="t [s]", ylabel="|e_pos| [m] (log)")
     for ax in axes:
-        ax.grid(alpha=0.3)
+        ax.grid(alpha=0.3, which="both")
+        if t_end is not None and t[-1] > t_end + 1e-9:
+            ax.axvline(t_end, color="0.5", ls="--", lw=1)
     fig.suptitle("tracking errors")
+    return fig
+
+
+def estimates_figure(track: Columns, names: Sequence[str], plant_k_moment: Any = None) -> Any:
+    """The offset-free NMPC's estimates (the ``names`` columns of track.csv, ``*_est``) over time;
+    with ``plant_k_moment(alpha0)`` the plant's ``K_m`` at the applied bias is drawn beside the
+    estimated one (``k_moment_eff_est``)."""
+    fig, axes = _subplots(len(names), 1, figsize=(10, 1.9 * len(names) + 0.8), sharex=True, squeeze=False)
+    t = track["t"]
+    for ax, name in zip(axes[:, 0], names, strict=True):
+        ax.plot(t, track[name], lw=1.2, label="estimate")
+        if name == "k_moment_eff_est" and plant_k_moment is not None:
+            ax.plot(t, plant_k_moment(np.asarray(track["alpha0"])), "k--", lw=0.8,
+                    label="plant K_m(|alpha0|)")
+            ax.legend(fontsize=8)
+        ax.set(ylabel=name.removesuffix("_est"))
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set(xlabel="t [s]")
+    fig.suptitle("offset-free NMPC: estimated plant mismatch")
     return fig
 
 

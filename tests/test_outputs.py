@@ -79,7 +79,7 @@ def run_dir(request, tmp_path_factory) -> tuple[Path, object]:
 
 
 def test_run_json_ok_and_files_present(run_dir) -> None:
-    out, _ = run_dir
+    out, spec = run_dir
     assert json.loads((out / "run.json").read_text())["status"] == "ok"
     for name in ("config.yaml", "metrics.json", "plan.csv", "plan_iterations.csv", "track.csv",
                  "track_solver.csv"):
@@ -87,6 +87,10 @@ def test_run_json_ok_and_files_present(run_dir) -> None:
     for fig in ("pdf_surface", "plan", "tracking", "tracking_errors", "plan_inputs", "track_inputs",
                 "plan_convergence", "track_rates"):
         assert (out / "figures" / f"{fig}.png").is_file(), fig
+    if spec.track.estimator != "none":  # offset-free NMPC: its estimates, written and drawn
+        assert "k_moment_est" in read_csv(out / "track.csv")
+        assert "estimator_time_s" in read_csv(out / "track_solver.csv")
+        assert (out / "figures" / "track_estimates.png").is_file()
 
 
 def test_plan_ergodic_metric_recomputed_from_plan_csv(run_dir) -> None:

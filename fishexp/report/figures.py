@@ -13,6 +13,7 @@ import numpy as np
 from fishexp import build, plots
 from fishexp.config import ExperimentSpec, load_spec
 from fishexp.csvio import read_csv
+from fishexp.results import estimate_names
 
 
 def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -86,7 +87,14 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     if track is not None:
         if plan is not None:
             written.append(plots.save(plots.tracking_figure(plan, track, xg, yg, dens), out / "tracking.png"))
-        written.append(plots.save(plots.errors_figure(track), out / "tracking_errors.png"))
+        t_end = float(plan["t"][-1]) if plan is not None else None
+        written.append(plots.save(plots.errors_figure(track, t_end), out / "tracking_errors.png"))
+        estimates = estimate_names(track)
+        if estimates:  # offset-free NMPC
+            plant = build.plant_model(spec)
+            written.append(plots.save(plots.estimates_figure(
+                track, estimates, lambda a0: np.asarray(plant.k_moment(a0), dtype=float)),
+                out / "track_estimates.png"))
         written.append(plots.save(plots.inputs_figure(track, _bounds(spec), "applied inputs", step=True),
                                   out / "track_inputs.png"))
         written.append(plots.save(

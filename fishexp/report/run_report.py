@@ -27,8 +27,9 @@ CAPTIONS: dict[str, str] = {
                             "should fall and level off.",
     "tracking.png": "Planned versus closed-loop path (paper Fig. 7): the fish should converge onto the "
                     "plan.",
-    "tracking_errors.png": "Tracking errors over time: after the initial offset they should shrink and "
-                           "stay small.",
+    "tracking_errors.png": "Tracking errors over time, the position error also on a log scale: after the "
+                           "initial offset they should shrink and stay small (dashed: the plan's end T, "
+                           "where scoring stops).",
     "track_estimates.png": "The estimator's states over time: they should settle where the plant differs "
                            "from the controller's model.",
     "track_inputs.png": "Applied inputs, held over each control period, with their box.",
