@@ -31,11 +31,26 @@ constraints:
   u2: [-0.0006, 0.0006]               # eq. 45
   du1: [-3.0, 3.4]                    # eq. 46
   du2: [-1.1, 1.2]                    # eq. 46
+  # Departure (issue 10): plan and tracker work in alpha, where eq. 44 holds exactly, and keep
+  # u(alpha) inside the eq. 45 box as an extra constraint. The paper's u-mode plan moved the
+  # implied alpha0 by 50 deg in one 0.1 s step (eq. 44 allows 9 deg): no tail can follow it.
+  u_box_in_alpha: true
 
 plan:
   method: pto                         # projection-based trajectory optimisation (paper Section III)
   descent: newton                     # exact ergodic Hessian condensed over the horizon (SPEC §4)
-  inputs: u                           # the paper's (u1, u2) of eq. 23, rates as controls (eqs. 24-31)
+  # Departure: alpha (rates d alpha/dt as controls, eq. 44 exact) instead of the paper's (u1, u2)
+  # of eq. 23; the u box of eq. 45 still holds (constraints.u_box_in_alpha). R below is then on
+  # d alpha/dt. J rises 0.00296 -> 0.0135 (E 1.3e-4 -> 5.9e-4): the old plan was not swimmable.
+  inputs: alpha
+  # Departure: plan with the plant's K_moment law (eq. 17, affine in |alpha0|) instead of the
+  # constant 0.2034. Planned with the constant, the plan turns at small |alpha0| where the plant's
+  # K_m is 4x smaller: inside the u box no tracker can follow it (late RMSE 5-6 cm even with the
+  # plant's exact law in the controller).
+  k_moment: plant
+  # Departure: the plan leaves 10% of the u2 box width free on both sides (|u2| <= 0.00048): the
+  # tracker's authority to turn back onto the plan (none: the plan rides |u2| = 0.0006).
+  u_box_margin: [0.0, 0.1]
   horizon: 5.0                        # T = 5 (Section V)
   dt: 0.1                             # sampling interval 0.1 (Section V)
   substeps: 8                         # RK4 sub-steps: velocity time constants are ~0.05 s here
@@ -53,7 +68,9 @@ plan:
   tolerance: 1.0e-6
 
 track:
-  inputs: u                           # NMPC decides (u1, u2) within eqs. 45-46
+  # Departure: the NMPC decides (alpha0, alpha_a) within the alpha box and eq. 44, with u(alpha)
+  # in the eq. 45 box (constraints.u_box_in_alpha), instead of (u1, u2) within eqs. 45-46.
+  inputs: alpha
   # Tp = Tc = 15 and delta = 1 read in units of the plan's samples (SPEC §9.9): 1.5 s and 0.1 s.
   horizon: 1.5
   control_horizon: 1.5
@@ -62,5 +79,12 @@ track:
   Q: 0.9                              # Q = 0.9 I_3 (Section V)
   R: 0.001                            # R = 0.001 I_2 on u = (u1, u2), eq. 43
   solver: ipopt
+  # Departure: offset-free NMPC. An EKF estimates the plant's K_moment law (K_m at 25 deg and its
+  # slope in |alpha0|) from the measured state every step; the NMPC predicts with it. none (the
+  # paper's constant 0.2034) stays available: late RMSE 2.6 cm, final 3.6 cm on this plan.
+  estimator: ekf
+  ekf:
+    states: [k_moment, k_moment_slope]
+  reference_end: swim                 # past T the reference keeps swimming (SPEC §5)
   duration: 5.0                       # the plan's horizon
   initial_offset: {X: -0.05, Y: 0.05, psi: 0.1}   # the fish starts off the plan (paper Fig. 7)

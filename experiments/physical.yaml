@@ -49,12 +49,17 @@ track:
   sample_time: 1.0                    # delta = 1 s
   substeps: 4                         # RK4 sub-steps per delta (2 is as accurate and half the cost, but
                                       # ipopt hit its iteration limit once in the start-up transient)
-  # Q on [e_X, e_Y, e_psi]: the paper's 0.9 on position, a tenth of it on heading. With equal
-  # weights a 0.1 rad heading error costs as much as a 10 cm position error, and under the plant's
-  # K_moment mismatch the controller then settles for 5-10 cm offsets (measured rmse_position_late
-  # 4.9 cm with Q = 0.9 I3, 0.5-0.8 cm with this Q, on two different plans).
-  Q: [0.9, 0.9, 0.09]
+  # Q = 0.9 I3 as in the paper. (Before the offset-free NMPC this spec weighted the heading by a
+  # tenth, [0.9, 0.9, 0.09]: with equal weights and the plant's K_moment mismatch the controller
+  # settled for 5 cm offsets. With the estimator Q = 0.9 I3 converges.)
+  Q: 0.9
   R: 0.001
   solver: ipopt
+  # Departure: offset-free NMPC, an EKF of the plant's K_moment law (K_m at 25 deg, slope in
+  # |alpha0|) that the NMPC predicts with; none is the paper's controller.
+  estimator: ekf
+  ekf:
+    states: [k_moment, k_moment_slope]
+  reference_end: swim                 # past T the reference keeps swimming (SPEC §5)
   duration: 300.0
   initial_offset: {X: -0.05, Y: 0.05, psi: 0.2}

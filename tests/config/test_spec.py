@@ -158,7 +158,10 @@ def test_experiments_are_commented_and_valid(experiments: Path) -> None:
         assert "#" in path.read_text()
         load_spec(path)
     paper = load_spec(experiments / "paper.yaml")
-    assert paper.model.preset == "paper_literal" and paper.plan.inputs == "u"
+    # issue 10: the paper's u-mode plan breaks eq. 44; the spec plans and tracks in alpha with the
+    # eq. 45 u box kept as an extra constraint (a departure listed in the spec's comments).
+    assert paper.model.preset == "paper_literal" and paper.plan.inputs == "alpha"
+    assert paper.constraints.u_box_in_alpha and paper.track.inputs == "alpha"
     assert (paper.plan.horizon, paper.plan.dt, paper.plan.harmonics) == (5.0, 0.1, 20)
     assert paper.plan.ergodic_weight == 20 and paper.plan.control_weight == 0.01
     assert (paper.track.horizon, paper.track.sample_time) == (1.5, 0.1)
