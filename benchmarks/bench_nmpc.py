@@ -106,10 +106,12 @@ def base_problem(duration: float, cache_dir: Path) -> Setup:
     from fishexp import build
     from fishexp.config import load_spec
 
-    # The paper's weights, pinned (physical.yaml itself weights heading a tenth of position), and
-    # 2 RK4 sub-steps per delta, as accurate as physical.yaml's 4 on this reference at half the cost.
+    # The paper's weights, pinned, and 2 RK4 sub-steps per delta, as accurate as physical.yaml's
+    # 4 on this reference at half the cost. The paper's controller (no estimator) on this fixed
+    # problem: physical.yaml ships the offset-free NMPC, which bench_estimator_cost.py measures.
     spec = load_spec(EXPERIMENTS / "physical.yaml",
-                     [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001", "track.substeps=2"])
+                     [f"track.duration={duration!r}", "track.Q=0.9", "track.R=0.001", "track.substeps=2",
+                      "track.estimator=none"])
     return Setup(build.control_problem(spec), build.nmpc_options(spec, cache_dir=cache_dir),
                  build.scenario(spec))
 
