@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fishexp.config import ExperimentSpec, GaussianSpec, GridSpec, MixtureSpec
-from fishexp.constraints import InputBox
-from fishexp.input_limits import UBox
+from fishexp.constraints import InputBox, UBox
 from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily

@@ -8,8 +8,8 @@ and an alpha-mode plan leaves the u box (``|u2| <= 0.0006``) by 5x. This module 
 that impose the other parametrisation's limits as extra (nonlinear) constraints, shared by the
 planner (:mod:`fishexp.planning`) and the tracker (:mod:`fishexp.tracking`):
 
-* in the ``alpha`` parametrisation, the u box of eq. 45 on ``u(alpha)`` (eq. 23):
-  :func:`u_and_jacobian` (planner barrier and linearised QP rows), :class:`UBox`;
+* in the ``alpha`` parametrisation, the u box of eq. 45 (:class:`fishexp.constraints.UBox`) on
+  ``u(alpha)`` (eq. 23): :func:`u_and_jacobian` (planner barrier and linearised QP rows);
 * in the ``u`` parametrisation, the implied alpha and its rates: the differentiable inverse
   :func:`alpha_of_u` (NMPC stage rows, the offset-free model's ``K_moment(|alpha0|)``).
 """
@@ -17,7 +17,6 @@ planner (:mod:`fishexp.planning`) and the tracker (:mod:`fishexp.tracking`):
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -25,35 +24,6 @@ import numpy as np
 #: Newton steps of :func:`alpha_of_u` from the root of the cubic's quadratic part: rounding level
 #: over the whole image of the alpha box (measured: 1e-12 after three, 6e-16 after four).
 NEWTON_STEPS = 4
-
-
-@dataclass(frozen=True)
-class UBox:
-    """The box ``lower <= (u1, u2) <= upper`` of eq. 45, imposed on ``u(alpha)``."""
-
-    lower: tuple[float, float]
-    upper: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        lo = (float(self.lower[0]), float(self.lower[1]))
-        hi = (float(self.upper[0]), float(self.upper[1]))
-        if not (lo[0] < hi[0] and lo[1] < hi[1]):
-            raise ValueError(f"u box lower {lo} must be below upper {hi}")
-        object.__setattr__(self, "lower", lo)
-        object.__setattr__(self, "upper", hi)
-
-    @property
-    def lo(self) -> np.ndarray:
-        return np.asarray(self.lower, dtype=float)
-
-    @property
-    def hi(self) -> np.ndarray:
-        return np.asarray(self.upper, dtype=float)
-
-    def violation(self, u: np.ndarray) -> float:
-        """Largest excess of ``u`` (shape ``(n, 2)``) outside the box; 0 when inside."""
-        u = np.atleast_2d(np.asarray(u, dtype=float))
-        return float(np.maximum(np.maximum(self.lo - u, u - self.hi), 0.0).max(initial=0.0))
 
 
 def u_and_jacobian(alpha0: np.ndarray, alpha_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fishexp.constraints import InputBox
-from fishexp.input_limits import UBox, u_and_jacobian
+from fishexp.constraints import InputBox, UBox
+from fishexp.input_limits import u_and_jacobian
 from fishexp.model import FishModel, Inputs
 
 if TYPE_CHECKING:  # ergodic.py is imported lazily: only its API is needed here

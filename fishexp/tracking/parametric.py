@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.constraints import InputBox
-from fishexp.input_limits import UBox, alpha_of_u
+from fishexp.constraints import InputBox, UBox
+from fishexp.input_limits import alpha_of_u
 from fishexp.model import FishModel, Inputs, alpha_to_u, rk4_step
 
 THETA_NAMES: tuple[str, ...] = ("k_moment", "k_moment_slope", "yaw_bias", "current_x", "current_y")

@@ -9,8 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.constraints import InputBox
-from fishexp.input_limits import UBox
+from fishexp.constraints import InputBox, UBox
 from fishexp.model import FishModel, Inputs
 from fishexp.tracking.parametric import ParametricModel
 

@@ -11,9 +11,10 @@ import pytest
 
 from fishexp import build
 from fishexp.config import validate_data
+from fishexp.constraints import UBox
 from fishexp.ergodic import ErgodicBasis
 from fishexp.errors import InputError
-from fishexp.input_limits import UBox, into_u_box, u_and_jacobian
+from fishexp.input_limits import into_u_box, u_and_jacobian
 from fishexp.model import alpha_to_u
 from fishexp.pdfs import GaussianPDF
 from fishexp.planning import DirectOptions, PlanProblem, PtoOptions, plan_metrics, solve

@@ -12,8 +12,9 @@ import pytest
 
 from fishexp import build
 from fishexp.config import validate_data
+from fishexp.constraints import UBox
 from fishexp.errors import InputError
-from fishexp.input_limits import UBox, alpha_of_u, u_and_jacobian
+from fishexp.input_limits import alpha_of_u, u_and_jacobian
 from fishexp.model import alpha_to_u, u_to_alpha
 from fishexp.results import ESTIMATOR_SOLVER_COLUMNS, solver_columns, track_columns
 from fishexp.tracking import ControlProblem, Reference
