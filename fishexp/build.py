@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fishexp.config import ExperimentSpec, GaussianSpec, GridSpec, MixtureSpec
-from fishexp.constraints import InputBox
+from fishexp.constraints import InputBox, UBox
 from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
@@ -18,6 +19,7 @@ if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.pdfs import TargetPDF
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
     from fishexp.tracking import ControlProblem, NmpcOptions, Reference, Scenario
+    from fishexp.tracking.estimation import EkfOptions
 
 
 def fish_model(spec: ExperimentSpec) -> FishModel:
@@ -88,13 +90,40 @@ def ergodic_target(spec: ExperimentSpec) -> tuple[ErgodicBasis, np.ndarray]:
     return basis, pdf(spec).coefficients(basis)
 
 
-def _shrunk(box: InputBox, margin: float) -> InputBox:
-    """The box with ``margin`` of its width removed on each side (rates unchanged)."""
-    if margin == 0:
+def _shrunk(box: InputBox, margin: float | tuple[float, float]) -> InputBox:
+    """The box with ``margin`` (one, or one per input) of its width removed on each side (rates
+    unchanged)."""
+    if np.all(np.asarray(margin) == 0):
         return box
     lo, hi = box.lo, box.hi
-    pad = margin * (hi - lo)
+    pad = np.asarray(margin, dtype=float) * (hi - lo)
     return replace(box, lower=tuple(lo + pad), upper=tuple(hi - pad))
+
+
+def _shrunk_rates(box: InputBox, margin: float) -> InputBox:
+    """The box with ``margin`` of its rate box's width removed on each side."""
+    if margin == 0:
+        return box
+    lo, hi = box.rate_lo, box.rate_hi
+    pad = margin * (hi - lo)
+    return replace(box, rate_lower=tuple(lo + pad), rate_upper=tuple(hi - pad))
+
+
+def u_box(spec: ExperimentSpec, inputs: str, margin: float | tuple[float, float] = 0.0) -> UBox | None:
+    """The u box of eq. 45 as an extra constraint of the alpha parametrisation
+    (``constraints.u_box_in_alpha``), shrunk by ``margin`` like the input box; ``None`` when it
+    does not apply."""
+    if inputs != "alpha" or not spec.constraints.u_box_in_alpha:
+        return None
+    box = _shrunk(spec.constraints.box("u"), margin)
+    return UBox(box.lower, box.upper)
+
+
+def planner_model(spec: ExperimentSpec) -> FishModel:
+    """The planner's model: the simplified one, or with ``plan.k_moment: plant`` the plant's
+    ``K_moment`` law (eq. 17; no mismatch: that is the plant's secret)."""
+    model = fish_model(spec)
+    return model.plant() if spec.plan.k_moment == "plant" else model
 
 
 def plan_problem(spec: ExperimentSpec) -> PlanProblem:
@@ -104,9 +133,9 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
     basis, phi = ergodic_target(spec)
     p = spec.plan
     return PlanProblem(
-        model=fish_model(spec),
+        model=planner_model(spec),
         inputs=p.inputs,
-        box=_shrunk(spec.constraints.box(p.inputs), p.input_margin),
+        box=_shrunk_rates(_shrunk(spec.constraints.box(p.inputs), p.input_margin), p.rate_margin),
         basis=basis,
         phi=phi,
         z0=initial_augmented_state(spec),
@@ -117,6 +146,7 @@ def plan_problem(spec: ExperimentSpec) -> PlanProblem:
         control_weight=p.R,
         barrier_weight=p.barrier_weight,
         domain_barrier=p.domain_barrier,
+        u_box=u_box(spec, p.inputs, p.input_margin if p.u_box_margin is None else p.u_box_margin),
     )
 
 
@@ -134,6 +164,7 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
 def control_problem(spec: ExperimentSpec) -> ControlProblem:
     """The NMPC's control problem (SPEC §5): the simplified model as the controller's."""
     from fishexp.tracking import ControlProblem
+    from fishexp.tracking.parametric import ParametricModel
     from fishexp.tracking.stability import stable_substeps
 
     t = spec.track
@@ -152,7 +183,37 @@ def control_problem(spec: ExperimentSpec) -> ControlProblem:
         substeps=substeps,
         Q=np.asarray(t.Q, dtype=float),
         R=np.asarray(t.R, dtype=float),
+        parametric=ParametricModel(t.ekf.smoothing_deg) if t.estimator != "none" else None,
+        u_box=u_box(spec, t.inputs),
+        alpha_box=spec.constraints.box("alpha") if (
+            t.inputs == "u" and spec.constraints.alpha_rates_in_u) else None,
     )
+
+
+def estimator_options(spec: ExperimentSpec, problem: ControlProblem) -> EkfOptions | None:
+    """The offset-free NMPC's filter (``track.estimator``, ``track.ekf``) for ``problem``;
+    ``None`` for the paper's controller. The yaw bias's spec stds are in units of the largest tail
+    yaw acceleration the problem's input box allows; here they become rad/s^2."""
+    from fishexp.tracking.estimation import EkfOptions
+    from fishexp.tracking.parametric import state_of, theta_names, yaw_acceleration_scale
+
+    t = spec.track
+    if t.estimator == "none":
+        return None
+    e = t.ekf
+    names = theta_names(e.states)
+    yaw = yaw_acceleration_scale(problem.controller, problem.box, problem.u_box)
+
+    def per_state(stds: Any) -> tuple[float, ...]:
+        return tuple(getattr(stds, state_of(n)) * (yaw if n == "yaw_bias" else 1.0) for n in names)
+
+    def six(v: float | tuple[float, ...]) -> tuple[float, float, float, float, float, float]:
+        a = np.broadcast_to(np.asarray(v, dtype=float), (6,))
+        return (float(a[0]), float(a[1]), float(a[2]), float(a[3]), float(a[4]), float(a[5]))
+
+    return EkfOptions(states=names, initial_std=per_state(e.initial_std),
+                      random_walk_std=per_state(e.random_walk_std), process_std=six(e.process_std),
+                      measurement_std=six(e.measurement_std), filtered_state=e.filtered_state)
 
 
 def nmpc_options(spec: ExperimentSpec, cache_dir: Path | None = None) -> NmpcOptions:
@@ -182,10 +243,24 @@ def scenario(spec: ExperimentSpec) -> Scenario:
     )
 
 
-def reference_from_plan(plan: dict[str, np.ndarray], inputs: str) -> Reference:
-    """The tracker's reference from the columns of a ``plan.csv``."""
-    from fishexp.tracking import Reference
+def reference_from_plan(spec: ExperimentSpec, plan: Mapping[str, np.ndarray]) -> Reference:
+    """The tracker's reference from the columns of a ``plan.csv``.
 
-    p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
-    return Reference(t=plan["t"], X=plan["X"], Y=plan["Y"], psi=plan["psi"], p0=p0,
+    With ``track.reference_end: swim`` (SPEC §5) it continues past the plan's end through the
+    planner's model (:func:`fishexp.tracking.reference.continue_plan`) for as long as the run and
+    its last prediction horizon need; ``hold`` holds the last pose.
+    """
+    from fishexp.tracking import Reference
+    from fishexp.tracking.reference import continue_plan
+
+    tr = spec.track
+    p0 = (plan["alpha0"][0], plan["alpha_a"][0]) if tr.inputs == "alpha" else (plan["u1"][0], plan["u2"][0])
+    cols: Mapping[str, np.ndarray] = plan
+    if tr.reference_end == "swim":
+        t = np.asarray(plan["t"], dtype=float)
+        t_end = float(t[-1])
+        dt = float(t[-1] - t[-2]) if t.size > 1 else spec.plan.dt
+        extra = max(0.0, (tr.duration or t_end) - t_end) + tr.horizon + 2 * tr.sample_time
+        cols = continue_plan(plan, planner_model(spec), dt, spec.plan.substeps, extra)
+    return Reference(t=cols["t"], X=cols["X"], Y=cols["Y"], psi=cols["psi"], p0=p0,
                      vx0=float(plan["vx"][0]), vy0=float(plan["vy"][0]), omega0=float(plan["omega"][0]))

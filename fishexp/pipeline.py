@@ -105,25 +105,33 @@ class _Tracking:
     problem: Any
     options: Any
     scenario: Any
+    estimator: Any
 
 
 def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
-    return _as_input_error(source, lambda: _Tracking(
-        build.control_problem(spec), build.nmpc_options(spec), build.scenario(spec)))
+    def make() -> _Tracking:
+        problem = build.control_problem(spec)
+        return _Tracking(problem, build.nmpc_options(spec), build.scenario(spec),
+                         build.estimator_options(spec, problem))
+
+    return _as_input_error(source, make)
 
 
 def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
     from fishexp import tracking as tr
 
-    reference = build.reference_from_plan(plan.data, tracking.problem.inputs)
+    reference = build.reference_from_plan(spec, plan.data)
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,
-                                           reference, rng, progress=hooks.progress)
+                                           reference, rng, progress=hooks.progress,
+                                           estimator=tracking.estimator)
     except tr.TrackingError as exc:
         raise ComputationError(f"tracking failed: {exc}") from None
     basis, phi = build.ergodic_target(spec)
-    metrics = tr.track_metrics(tracking.problem, solution, basis, phi)
+    # Scored over the plan's [0, T] (SPEC §5): past T the reference is the plan's continuation.
+    metrics = tr.track_metrics(tracking.problem, solution, basis, phi,
+                               score_until=float(plan.data["t"][-1]))
     metrics.update(build_time_s=solution.build_time_s, compile_time_s=solution.compile_time_s)
     return TrackResult.from_solution(solution, metrics, plan, spec)
 
