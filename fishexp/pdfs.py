@@ -167,17 +167,34 @@ def _check_mean(mean: object) -> tuple[float, float]:
     return float(m[0]), float(m[1])
 
 
-def _check_cov(cov: object) -> tuple[tuple[float, float], tuple[float, float]]:
+def check_cov(cov: object) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A 2x2 covariance, symmetric positive definite (the one statement of the rule: the spec's
+    validation calls it too)."""
     c = np.asarray(cov, dtype=float)
     if c.shape != (2, 2) or not np.all(np.isfinite(c)):
-        raise ValueError(f"cov must be a finite 2x2 matrix, got {cov!r}")
+        raise ValueError(f"covariance {cov!r} is not a finite 2x2 matrix")
     if abs(c[0, 1] - c[1, 0]) > 1e-12 * max(1.0, float(np.max(np.abs(c)))):
-        raise ValueError(f"cov must be symmetric, got {c.tolist()}")
+        raise ValueError(f"covariance {c.tolist()} is not symmetric")
     off = 0.5 * (c[0, 1] + c[1, 0])
     # 2x2 SPD iff the leading minors are positive.
     if not (c[0, 0] > 0 and c[0, 0] * c[1, 1] - off * off > 0):
-        raise ValueError(f"cov must be positive definite, got {c.tolist()}")
+        raise ValueError(f"covariance {c.tolist()} is not positive definite")
     return (float(c[0, 0]), off), (off, float(c[1, 1]))
+
+
+def check_grid_values(values: object) -> np.ndarray:
+    """Grid PDF values as a float array: 2-D, at least 2x2, finite, non-negative, not all zero
+    (the one statement of the rule: the spec's validation calls it too)."""
+    v = np.array(values, dtype=float)
+    if v.ndim != 2 or v.shape[0] < 2 or v.shape[1] < 2:
+        raise ValueError(f"expected a 2-D array of at least 2x2, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("values must be finite")
+    if np.any(v < 0):
+        raise ValueError(f"values must be non-negative (min {v.min():.3g})")
+    if not np.any(v > 0):
+        raise ValueError("values sum to zero")
+    return v
 
 
 def _gaussian_raw_density(
@@ -207,7 +224,7 @@ class GaussianPDF:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mean", _check_mean(self.mean))
-        object.__setattr__(self, "cov", _check_cov(self.cov))
+        object.__setattr__(self, "cov", check_cov(self.cov))
 
     def _moments(self, size: tuple[float, float], K: int) -> np.ndarray:
         return _gaussian_moments(self.mean, self.cov, check_size(size), K)
@@ -258,7 +275,7 @@ class MixturePDF:
             weight = float(weight)
             if not (math.isfinite(weight) and weight > 0):
                 raise ValueError(f"mixture weight {j} must be positive, got {weight}")
-            parsed.append((weight, _check_mean(mean), _check_cov(cov)))
+            parsed.append((weight, _check_mean(mean), check_cov(cov)))
         total = sum(p[0] for p in parsed)
         parsed = [(w / total, m, c) for w, m, c in parsed]
         object.__setattr__(self, "components", tuple(parsed))
@@ -343,15 +360,10 @@ class GridPDF:
     values: np.ndarray
 
     def __post_init__(self) -> None:
-        v = np.array(self.values, dtype=float)  # copy: the caller's array may change later
-        if v.ndim != 2 or v.shape[0] < 2 or v.shape[1] < 2:
-            raise ValueError(f"grid values must be a 2-D array of at least 2x2, got {v.shape}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError("grid values must be finite")
-        if np.any(v < 0):
-            raise ValueError(f"grid values must be non-negative (min {v.min():.3g})")
-        if not np.any(v > 0):
-            raise ValueError("grid values have zero integral")
+        try:
+            v = check_grid_values(self.values)  # a copy: the caller's array may change later
+        except ValueError as exc:
+            raise ValueError(f"grid values: {exc}") from None
         v.setflags(write=False)
         object.__setattr__(self, "values", v)
 

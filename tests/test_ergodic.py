@@ -514,7 +514,7 @@ def test_empty_or_malformed_mixture_is_rejected():
     ("values", "match"),
     [
         (np.array([[1.0, -0.1], [1.0, 1.0]]), "non-negative"),
-        (np.zeros((3, 3)), "zero integral"),
+        (np.zeros((3, 3)), "sum to zero"),
         (np.ones((1, 5)), "2x2"),
         (np.ones((5, 1)), "2x2"),
         (np.ones(4), "2x2"),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from fishexp.config.errors import format_errors
 from fishexp.config.experiment import ExperimentSpec
+from fishexp.config.grids import load_grid
 from fishexp.config.loading import dump_spec, load_spec, validate_data
 from fishexp.config.overrides import apply_overrides, set_dotted
 from fishexp.config.physics import (
@@ -22,7 +23,6 @@ from fishexp.config.physics import (
     ModelSpec,
     ParamsSpec,
     UniformSpec,
-    load_grid,
 )
 from fishexp.config.plan import InitialStateSpec, PlanSpec
 from fishexp.config.track import TrackSpec

@@ -7,10 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from fishexp.config.base import Pair, Spec, at_path
+from fishexp.config.grids import load_field_grid
 
 
 class PeakSpec(Spec):
@@ -32,29 +32,6 @@ class RandomPeaksSpec(Spec):
         if info.field_name == "scale" and not v[0] > 0:
             raise ValueError(f"widths must be positive, got {v[0]}")
         return v
-
-
-def load_field_grid(path: Path) -> np.ndarray:
-    """Read a field grid file (the grid PDF's layout: rows Y from 0, columns X, nodes on the
-    edges); ValueError says what is wrong with it."""
-    if not path.is_file():
-        raise ValueError(f"grid file {path} does not exist")
-    try:
-        if path.suffix == ".npy":
-            values = np.load(path, allow_pickle=False)
-        elif path.suffix == ".csv":
-            values = np.loadtxt(path, delimiter=",", ndmin=2)
-        else:
-            raise ValueError(f"grid file {path}: expected a .npy or .csv file")
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"grid file {path} cannot be read: {exc}") from None
-    values = np.asarray(values, dtype=float)
-    if values.ndim != 2 or min(values.shape) < 2:
-        raise ValueError(f"grid file {path}: expected a 2-D array of at least 2x2 (rows Y, columns X), "
-                         f"got shape {values.shape}")
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"grid file {path}: values must be finite")
-    return values
 
 
 class FieldSpec(Spec):

@@ -10,6 +10,7 @@ import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from fishexp.config.base import Pair, Spec, at_path, ordered
+from fishexp.config.grids import load_grid
 
 
 class ParamsSpec(Spec):
@@ -76,11 +77,9 @@ Cov = tuple[Pair, Pair]
 
 
 def check_cov(cov: Cov) -> Cov:
-    a = np.asarray(cov, dtype=float)
-    if not np.allclose(a, a.T, rtol=1e-12, atol=1e-15):
-        raise ValueError(f"covariance {a.tolist()} is not symmetric")
-    if not np.all(np.linalg.eigvalsh(a) > 0):
-        raise ValueError(f"covariance {a.tolist()} is not positive definite")
+    from fishexp.pdfs import check_cov as rule
+
+    rule(cov)
     return cov
 
 
@@ -132,31 +131,6 @@ class GridSpec(Spec):
 PdfSpec = Annotated[
     GaussianSpec | MixtureSpec | UniformSpec | GridSpec, Field(discriminator="kind")
 ]
-
-
-def load_grid(path: Path) -> np.ndarray:
-    """Read a PDF grid file; ValueError says what is wrong with it."""
-    if not path.is_file():
-        raise ValueError(f"grid file {path} does not exist")
-    try:
-        if path.suffix == ".npy":
-            values = np.load(path, allow_pickle=False)
-        elif path.suffix == ".csv":
-            values = np.loadtxt(path, delimiter=",", ndmin=2)
-        else:
-            raise ValueError(f"grid file {path}: expected a .npy or .csv file")
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"grid file {path} cannot be read: {exc}") from None
-    values = np.asarray(values, dtype=float)
-    if values.ndim != 2 or min(values.shape) < 2:
-        raise ValueError(f"grid file {path}: expected a 2-D array of at least 2x2, got shape {values.shape}")
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f"grid file {path}: values must be finite")
-    if np.any(values < 0):
-        raise ValueError(f"grid file {path}: values must be non-negative (min {values.min():g})")
-    if not values.sum() > 0:
-        raise ValueError(f"grid file {path}: values sum to zero")
-    return values
 
 
 class ConstraintsSpec(Spec):

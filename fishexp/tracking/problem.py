@@ -83,9 +83,6 @@ class ControlProblem:
         # Invariants between the pieces; value ranges are checked by the spec.
         if self.box.inputs != self.inputs:
             raise ValueError(f"box is for {self.box.inputs!r} inputs, the problem uses {self.inputs!r}")
-        if not 1 <= self.control_horizon_steps <= self.horizon_steps:
-            raise ValueError(f"control_horizon_steps must be in [1, {self.horizon_steps}], "
-                             f"got {self.control_horizon_steps}")
         if self.u_box is not None and self.inputs != "alpha":
             raise ValueError("u_box is an extra constraint of the alpha parametrisation")
         if self.alpha_box is not None and (self.inputs != "u" or self.alpha_box.inputs != "alpha"):

@@ -47,8 +47,6 @@ class Scenario:
         object.__setattr__(self, "noise_std", noise)
 
     def steps_per_sample(self, sample_time: float) -> int:
-        """Plant steps per control period (``sample_time`` a multiple of ``sim_dt``)."""
-        ratio = sample_time / self.sim_dt
-        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-            raise ValueError(f"sample_time {sample_time} is not an integer multiple of sim_dt {self.sim_dt}")
-        return round(ratio)
+        """Plant steps per control period (the spec makes ``sample_time`` a multiple of
+        ``sim_dt``: ``track.sim_dt``'s rule)."""
+        return max(1, round(sample_time / self.sim_dt))

@@ -69,6 +69,7 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("plan:\n  horizon: 5\n  dt: 0.3\n", 3, "plan.dt", "does not divide"),
         ("plan:\n  horizon: 1\n  dt: 2\n", 3, "plan.dt", "larger than the horizon"),
         ("track:\n  horizon: 10\n  control_horizon: 12\n", 3, "track.control_horizon", "longer than"),
+        ("track:\n  sample_time: 1.0\n  sim_dt: 0.3\n", 3, "track.sim_dt", "does not divide"),
         ("pdf:\n  kind: mixture\n  components:\n    - {weight: -1, mean: [1, 1], cov: [[1, 0], [0, 1]]}\n",
          4, "pdf.components.0.weight", "greater than 0"),
         ("domain:\n  size: [6, 0]\n", 2, "domain.size", "positive"),

@@ -68,10 +68,7 @@ def test_problem_invariants():
     assert np.allclose(case.problem.Q, 0.9 * np.eye(3)) and np.allclose(case.problem.R, 0.001 * np.eye(2))
     assert case.steps_per_sample == 20
     hash(case.problem), hash(case.options), hash(case.scenario)  # the solver cache keys on them
-    with pytest.raises(ValueError, match="integer multiple"):
-        case.with_(sim_dt=0.3).steps_per_sample  # noqa: B018
-    with pytest.raises(ValueError, match="control_horizon"):
-        case.with_(control_horizon_steps=case.problem.horizon_steps + 1)
+    # (sim_dt dividing the control period and Tc <= Tp are the spec's rules: tests/config.)
     with pytest.raises(ValueError, match="box"):
         case.with_(box=u_box())
     with pytest.raises(ValueError, match="solver"):
