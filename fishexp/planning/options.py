@@ -14,6 +14,137 @@ import numpy as np
 
 Descent = Literal["newton", "riccati"]
 Condensing = Literal["auto", "rows", "hessian", "sweep"]
+Stages = tuple[tuple[int, int, int], ...]
+
+
+# --------------------------------------------------------------------------- long horizons
+@dataclass(frozen=True)
+class StructuredOptions:
+    """The ``O(N)`` Newton direction (:mod:`fishexp.planning.structured`).
+
+    min_n
+        Take it from this many intervals on (below: the dense condensed QP, which keeps hard
+        bounds and is cheaper on short horizons). 0: always.
+    refine, refine_tol
+        At most ``refine`` refinement rounds of the low-rank multiplier, until
+        ``|G E dz - lam| <= refine_tol |lam|``.
+    clip_blocks
+        Clip the ergodic 2x2 second-derivative blocks positive semi-definite.
+    """
+
+    min_n: int = 201
+    refine: int = 3
+    refine_tol: float = 1e-10
+    clip_blocks: bool = True
+
+
+@dataclass(frozen=True)
+class GuessOptions:
+    """The PDF-shaped initial guesses of the global search (:mod:`fishexp.planning.rollout`).
+
+    thrusts
+        Cruise thrusts, as fractions of the thrust input's (margin-shrunk) box (the best speed
+        depends on the problem: full thrust on physical.yaml, a half on mixture.yaml).
+    smc_harmonics
+        Harmonic cut-offs of the coverage (SMC) heading law (``None``: the problem's ``K``).
+    spirals, sweeps
+        Include the spiral and the two lawnmowers (along both principal axes).
+    lookahead
+        Pure-pursuit look-ahead in turning radii (full turn, cruise thrust).
+    heading_gain, rate_damping
+        PD heading law: ``omega_cmd = heading_gain * omega_max * err`` (rad), plus
+        ``rate_damping * (omega_cmd - omega)`` (in units of ``omega_max``).
+    smoothing
+        Time constant of the turn input's approach to its command (units of ``1 / omega_max``).
+    wall_margin
+        Inward push of the heading within this many turning radii of a wall.
+    heading_filter
+        Time constant (units of ``1 / omega_max``) of the first-order filter on the coverage
+        law's commanded heading (pursuit: unfiltered).
+    """
+
+    thrusts: tuple[float, ...] = (1.0, 0.5, 0.25)
+    smc_harmonics: tuple[int | None, ...] = (4, 8, None)
+    spirals: bool = True
+    sweeps: bool = True
+    lookahead: float = 2.5
+    heading_gain: float = 0.6
+    rate_damping: float = 1.5
+    smoothing: float = 0.3
+    wall_margin: float = 2.0
+    heading_filter: float = 2.0
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """The global search before the polish on long horizons (:mod:`fishexp.planning.search`).
+
+    min_n
+        Search from this many intervals on (shorter horizons keep the plain multi-start).
+    stages
+        ``(harmonics, iterations, survivors)`` per continuation stage, coarse to fine
+        (harmonics capped at the problem's ``K``); the single survivor is then polished at ``K``.
+        The stages' iterations count against ``max_iterations`` (at most ``budget_share`` of it).
+    constant_turns
+        How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
+    rank_by
+        Survivors by the ``"full"`` objective (all ``K`` harmonics) or the ``"stage"`` one.
+    samples_per_wavelength, max_coarsen, min_samples
+        Time coarsening of a stage: rates held over ``m`` samples (a power of two dividing
+        ``N``, at most ``max_coarsen``, leaving at least ``min_samples`` intervals) while the
+        fish at cruise speed covers at most ``1 / samples_per_wavelength`` of the stage's
+        shortest wavelength ``2 min(L1, L2) / K_s`` per coarse sample.
+    structured
+        The stages' Newton direction (the ``O(N)`` one at every horizon: a coarse stage may be
+        shorter than ``StructuredOptions.min_n``).
+    """
+
+    min_n: int = 200
+    stages: Stages = ((4, 16, 4), (8, 16, 2), (12, 8, 1), (20, 15, 1))
+    constant_turns: int = 2
+    guesses: GuessOptions = GuessOptions()
+    rank_by: Literal["full", "stage"] = "full"
+    samples_per_wavelength: float = 4.0
+    max_coarsen: int = 8
+    min_samples: int = 60
+    budget_share: float = 0.8
+    structured: StructuredOptions = StructuredOptions(min_n=0)
+
+
+@dataclass(frozen=True)
+class RiccatiOptions:
+    """The first-order ``riccati`` descent metric (:mod:`fishexp.planning.firstorder`).
+
+    metric
+        ``"scaled"`` (per-sample ergodic curvature, box-normalised inputs and rates, adaptive
+        scale) or ``"paper"`` (``Q = dt I``, ``R = dt R_control``: the original).
+    saturate
+        Saturate rates in the projection (off: the metric ignores the bounds, a saturated
+        projection would leave the direction; the barrier keeps them).
+    input_weight, rate_weight, state_floor
+        Box-normalised weights on the inputs, the rates and (a floor) velocities and heading,
+        relative to the ergodic curvature of a sample moved by ``min(L1, L2)``;
+        ``input_weight=None``: 1 for ``u``, 0.1 for ``alpha``.
+    sigma_min, sigma_max
+        Bounds of the adaptive metric scale.
+    multi_start
+        Successive halving over the candidate guesses (longer rounds than ``newton``'s).
+    search_stages
+        Long horizons: the global search with these stages before the polish.
+    """
+
+    metric: Literal["scaled", "paper"] = "scaled"
+    saturate: bool = False
+    input_weight: float | None = None
+    rate_weight: float = 0.01
+    state_floor: float = 1e-6
+    sigma_min: float = 1e-6
+    sigma_max: float = 1e6
+    multi_start: tuple[tuple[int, int], ...] = ((40, 4), (40, 1))
+    search_stages: Stages = ((4, 40, 4), (8, 40, 2), (12, 40, 1))
+
+
+# --------------------------------------------------------------------------- the methods
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +209,10 @@ class PtoOptions:
     lm_min: float = 1e-12
     lm_max: float = 1e12
     lm_retries: int = 4
+    #: Long horizons: the O(N) Newton direction, the global search, the first-order metric.
+    structured: StructuredOptions = StructuredOptions()
+    search: SearchOptions = SearchOptions()
+    riccati: RiccatiOptions = RiccatiOptions()
 
     def __post_init__(self) -> None:
         if self.descent not in ("newton", "riccati"):

@@ -16,17 +16,24 @@ Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. O
 
 Without a user guess, ``newton`` starts from the candidate guesses of
 :mod:`fishexp.planning.guesses` and keeps the best after a few iterations (successive halving).
+
+Long horizons (hooks, each in a module of its own): from ``StructuredOptions.min_n`` intervals
+the Newton direction is the ``O(N)`` one of :mod:`fishexp.planning.structured` (no condensed
+matrices, no QP); from ``SearchOptions.min_n`` the start is the winner of the global search of
+:mod:`fishexp.planning.search`, whose iterations count against the budget. ``riccati`` uses the
+scaled metric of :mod:`fishexp.planning.firstorder` unless ``RiccatiOptions.metric == "paper"``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from fishexp import interrupts
-from fishexp.planning import guesses
+from fishexp.planning import firstorder, guesses, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction
@@ -76,12 +83,17 @@ class _Context:
         bnd = problem.bounds
         ni = 2 if problem.domain_barrier else 0  # input entries follow X, Y in the bounds
         self.limits = np.concatenate([bnd.z_lo[ni:], bnd.z_hi[ni:], bnd.w_lo, bnd.w_hi])
+        self.newton = options.descent == "newton"
+        self.scaled = not self.newton and options.riccati.metric == "scaled"
+        self.structured = self.newton and n >= options.structured.min_n
+        if self.structured or self.scaled:  # their Riccati sweeps, compiled once per machine
+            self.compile_time_s += structured.prepare(n, options.jit)
 
     def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # The paper's metric ignores the bounds, so its steps cross them by a lot and a
         # saturated projection would no longer follow the direction: barrier only there.
-        limits = self.limits if self.options.descent == "newton" else None
-        return self.hz.project(self.problem.z0, alpha, mu, K, limits)
+        saturate = self.newton or (self.scaled and self.options.riccati.saturate)
+        return self.hz.project(self.problem.z0, alpha, mu, K, self.limits if saturate else None)
 
 
 class _Run:
@@ -93,6 +105,7 @@ class _Run:
         self.parts = objective_parts(ctx.problem, z, w)
         self.history = [_record(0, self.parts, 0.0, float("nan"))]
         self.lm = ctx.options.lm_initial
+        self.sigma = 1.0  # scale of the scaled riccati metric, adapted every step
         self.done: str | None = None  # stopping message once finished
         self.converged = False
         self.error: PlanningError | None = None
@@ -115,6 +128,9 @@ class _Run:
         # Positive definite by construction: the LM term goes straight into the system.
         lm_z = np.zeros(8)
         lm_z[6:8] = self.lm * ctx.lm_shape_p
+        if ctx.structured:  # Hook (structured.py): O(N) Riccati + Woodbury, barrier bounds
+            return structured.newton_direction(A, B, d, ctx.Rd, lm_z, self.lm * ctx.lm_shape_w,
+                                               opts.structured, opts.jit)
         M, g, Sm, Tm = newton_system(A, B, K, d, ctx.Rd, lm_z, self.lm * ctx.lm_shape_w,
                                      opts.condensing, opts.sweep_min_n)
         dv = None
@@ -154,7 +170,7 @@ class _Run:
                     accepted = (zt, wt, pt)
                     break
             gamma *= opts.armijo_shrink
-        if accepted is not None and gamma >= 0.999 and opts.descent == "newton":
+        if accepted is not None and gamma >= 0.999 and (ctx.newton or ctx.scaled):
             for _ in range(opts.expand):
                 g2 = 2.0 * gamma
                 zt, wt = ctx.project(z + g2 * dz, w + g2 * dw, K)
@@ -171,18 +187,21 @@ class _Run:
         z, w, parts = self.z, self.w, self.parts
         it = len(self.history)
         A, B = ctx.hz.linearize(z, w)
-        newton = opts.descent == "newton"
-        d = derivatives(problem, z, w, hessian=newton)
+        newton, scaled = ctx.newton, ctx.scaled
+        d = derivatives(problem, z, w, hessian=newton or scaled)
         check_finite("pto linearisation", A, B, d.gz, d.gw)
         K = lqr_gains(A, B, ctx.Qp, ctx.Rp, opts.jit)
         if newton:
             dz, dw, pred = self._newton(A, B, K, d)
+        elif scaled:  # Hook (firstorder.py): the Riccati metric scaled to the problem
+            dz, dw, pred = firstorder.direction(problem, A, B, d, self.sigma, opts.riccati, opts.jit)
         else:
             dz, dw = riccati_direction(A, B, d, ctx.Qd, ctx.Rd)
             pred = float("nan")
         check_finite("pto descent direction", dz, dw)
         dder = float(np.sum(d.gz * dz) + np.sum(d.gw * dw))
-        if abs(dder) < opts.tolerance:
+        # (scaled riccati: the tolerance applies to the unit metric, sigma = 1)
+        if abs(dder) * (self.sigma if scaled else 1.0) < opts.tolerance:
             self._finish(True, f"|DJ.zeta| = {abs(dder):.3g} < tolerance")
             return
         if dder > 0:
@@ -202,6 +221,9 @@ class _Run:
                 f"pto: the line search cannot decrease J at iteration {it} "
                 f"(J = {parts.objective:.6g}, DJ.zeta = {dder:.3g})"
             )
+        if scaled:
+            self.sigma = firstorder.update_sigma(
+                self.sigma, gamma, parts.objective - accepted[2].objective, pred, opts.riccati)
         if newton:
             # Trust-region bookkeeping on the ratio of actual to predicted decrease.
             rho = (parts.objective - accepted[2].objective) / max(pred, 1e-300)
@@ -224,11 +246,13 @@ def solve_pto(
 
     With the ``newton`` metric and no user guess, the descent starts from the candidate guesses
     and keeps the best ones after a few iterations (``options.multi_start``); the returned
-    history is that of the winning start.
+    history is that of the winning start. On long horizons the start is the winner of the
+    global search (:func:`search_start`), recorded in the solution's ``info``.
     """
     from fishexp.planning.blas import single_thread
 
-    if problem.n_intervals > options.single_thread_max_n:  # big dense products: threads pay off
+    dense = not (options.descent == "newton" and problem.n_intervals >= options.structured.min_n)
+    if problem.n_intervals > options.single_thread_max_n and dense:  # big dense products: threads
         return _solve_pto(problem, options, callback)
     with single_thread():
         return _solve_pto(problem, options, callback)
@@ -240,8 +264,13 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     build_time = time.perf_counter() - t_build
 
     t0 = time.perf_counter()
+    if search.use_search(problem, options):
+        # Hook (search.py): coarse-to-fine global search; its winner is polished below with what
+        # the stages left of the iteration budget.
+        z_s, w_s, report = search.global_search(problem, options, _Context, _Run)
+        return _polish(ctx, _Run(ctx, z_s, w_s), callback, t0, build_time, report)
     n_starts = options.n_starts(problem.n_intervals)
-    multi = options.descent == "newton" and options.initial_rates is None and n_starts > 1
+    multi = (ctx.newton or ctx.scaled) and options.initial_rates is None and n_starts > 1
     # One start: the lowest-J candidate (as riccati and direct); several: by priority.
     found = guesses.starts(problem, options.initial_rates, ctx.hz, by_priority=multi,
                            limit=n_starts if multi else None)
@@ -253,13 +282,35 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
         multi = len(found) > 1
     runs = [_Run(ctx, z, w) for z, w in (found if multi else found[:1])]
     if multi:
-        for iters, keep in options.multi_start:
+        for iters, keep in options.riccati.multi_start if ctx.scaled else options.multi_start:
             for r in runs:
                 for _ in range(min(iters, options.max_iterations - len(r.history) + 1)):
                     r.iterate()
             ok = [r for r in runs if r.error is None] or runs
             runs = sorted(ok, key=lambda r: r.objective)[:keep]
-    run = runs[0]
+    return _polish(ctx, runs[0], callback, t0, build_time, None)
+
+
+def search_start(
+    problem: PlanProblem, options: PtoOptions
+) -> tuple[np.ndarray, np.ndarray, search.SearchReport]:
+    """The global search's winner ``(z, w)`` (not polished) and its report (e.g. a start for
+    ``direct``)."""
+    return search.global_search(problem, options, _Context, _Run)
+
+
+def _polish(
+    ctx: _Context, run: _Run, callback: Callback | None, t0: float, build_time: float,
+    found: search.SearchReport | None,
+) -> PlanSolution:
+    """Run ``run`` to convergence or to what is left of the budget (the search's stages count
+    against it) and package the solution."""
+    problem, options = ctx.problem, ctx.options
+    budget = options.max_iterations
+    info: dict[str, Any] = {}
+    if found is not None:
+        budget = max(budget - found.iterations, 1)
+        info = found.metrics()
     reported = 0
 
     def report() -> None:
@@ -270,16 +321,17 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
         reported = len(run.history)
 
     report()
-    while run.done is None and len(run.history) <= options.max_iterations:
+    while run.done is None and len(run.history) <= budget:
         run.iterate()
         report()
     message = run.done or f"maximum iterations ({options.max_iterations}) reached"
     solution = PlanSolution(
         t=problem.t, z=run.z, w=run.w, history=run.history, converged=run.converged,
         message=message, solve_time_s=time.perf_counter() - t0, build_time_s=build_time,
-        compile_time_s=ctx.compile_time_s, objective=run.objective,
+        compile_time_s=ctx.compile_time_s + (found.compile_time_s if found else 0.0),
+        objective=run.objective,
         ergodic_metric=run.parts.ergodic_metric, control_effort=run.parts.control_effort,
-        barrier=run.parts.barrier, method=f"pto-{options.descent}",
+        barrier=run.parts.barrier, method=f"pto-{options.descent}", info=info,
     )
     if run.error is not None:
         run.error.result = solution

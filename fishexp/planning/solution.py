@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,8 @@ class PlanSolution:
     (``(N, 2)``) are the rates held on each interval. ``history`` has one dict per iteration
     (iteration 0 = the initial guess) with keys ``iteration, objective, ergodic_metric,
     control_effort, step, dir_derivative``. ``compile_time_s`` is the part of ``build_time_s``
-    spent compiling generated C code (0 when it was cached).
+    spent compiling generated C code (0 when it was cached). ``info`` holds what the method
+    reports beyond that (e.g. the global search's ``initial_guess`` and ``stages``): metrics.
     """
 
     t: np.ndarray
@@ -35,6 +36,7 @@ class PlanSolution:
     control_effort: float
     barrier: float
     method: str
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def iterations(self) -> int:
@@ -62,4 +64,6 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
         "max_input_violation": problem.box.box_violation(z[:, 6:8]),
         "max_rate_violation": problem.box.rate_violation(w),
         "max_domain_violation": float(dom.max(initial=0.0)),
+        "path_length_m": float(np.sum(np.hypot(np.diff(X), np.diff(Y)))),
+        **solution.info,
     }

@@ -1,0 +1,244 @@
+"""Global search before polish on long horizons (SPEC §4, last paragraph).
+
+Long plans have many local minima (a slow, short path circling the peak is one). Before PTO
+polishes at the problem's ``K``, this module
+
+1. makes candidate initial guesses: the PDF-shaped ones of :mod:`fishexp.planning.rollout`
+   plus the best few constant-turn guesses of :mod:`fishexp.planning.guesses`;
+2. runs a coarse-to-fine continuation with successive halving: stage ``s`` optimises every
+   surviving candidate for a few PTO iterations on the same problem with only harmonics
+   ``0..K_s`` (the same ``phi_k``, ``Lambda_k`` truncated: a smoother landscape, a Hessian of
+   rank ``(K_s+1)^2``) and, where the wavelength allows, rates held over several samples
+   (:func:`coarsen_factor`), then keeps the best ``survivors`` by the *full* objective;
+3. hands the winner (on the problem's grid) to the caller's polish at ``K``.
+
+What it did is a :class:`SearchReport`: the winning guess's name and one entry per stage
+(harmonics, coarsening, iterations, objective at those harmonics, full objective, candidates),
+written to ``metrics.json`` as ``plan.initial_guess``, ``plan.stages``, ...
+
+The PTO descent itself is passed in (``new_context``, ``new_run``: :mod:`fishexp.planning.pto`'s
+``_Context`` and ``_Run``), so this module does not import the loop that calls it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from fishexp.planning import guesses, rollout
+from fishexp.planning.dynamics import Horizon, lqr_gains
+from fishexp.planning.options import PtoOptions, SearchOptions
+from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
+
+
+class Context(Protocol):
+    """What the search reads of a PTO context (``pto._Context``)."""
+
+    @property
+    def problem(self) -> PlanProblem: ...
+    @property
+    def options(self) -> PtoOptions: ...
+    @property
+    def hz(self) -> Horizon: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def Qp(self) -> np.ndarray: ...
+    @property
+    def Rp(self) -> np.ndarray: ...
+    @property
+    def limits(self) -> np.ndarray: ...
+    @property
+    def compile_time_s(self) -> float: ...
+
+
+class Run(Protocol):
+    """What the search needs of a PTO descent (``pto._Run``)."""
+
+    @property
+    def z(self) -> np.ndarray: ...
+    @property
+    def w(self) -> np.ndarray: ...
+    @property
+    def history(self) -> list[dict[str, float]]: ...
+    @property
+    def done(self) -> str | None: ...
+    @property
+    def error(self) -> Exception | None: ...
+    @property
+    def objective(self) -> float: ...
+
+    def iterate(self) -> None: ...
+
+
+@dataclass
+class SearchReport:
+    """What the search did: the winner's name, its stages, every candidate's record."""
+
+    initial_guess: str
+    stages: list[dict[str, Any]]
+    candidates: list[dict[str, Any]]
+    time_s: float
+    compile_time_s: float
+
+    @property
+    def iterations(self) -> int:
+        """PTO iterations the winner spent in the stages (they count against the budget)."""
+        return sum(int(st["iterations"]) for st in self.stages)
+
+    def metrics(self) -> dict[str, Any]:
+        return {"initial_guess": self.initial_guess, "stages": self.stages,
+                "search_iterations": self.iterations, "search_candidates": self.candidates,
+                "search_time_s": self.time_s}
+
+
+def search_options(options: PtoOptions) -> SearchOptions:
+    """The search of a descent metric: ``riccati`` (scaled) with its own, longer stages."""
+    if options.descent == "riccati":
+        return dataclasses.replace(options.search, stages=options.riccati.search_stages)
+    return options.search
+
+
+def use_search(problem: PlanProblem, options: PtoOptions) -> bool:
+    """Whether PTO searches before it polishes: no user guess, a long horizon, and ``newton``
+    or the scaled ``riccati`` metric."""
+    scaled = options.descent == "riccati" and options.riccati.metric == "scaled"
+    return (options.initial_rates is None and problem.n_intervals >= options.search.min_n
+            and (options.descent == "newton" or scaled))
+
+
+def stage_problem(problem: PlanProblem, harmonics: int, coarsen: int = 1) -> PlanProblem:
+    """``problem`` with only harmonics ``0..harmonics`` (``phi`` truncated; same ``Lambda_k``) and
+    its rates held over ``coarsen`` samples (``dt`` and ``substeps`` scaled: a coarse plan is
+    exactly a fine plan with piecewise-constant rates, but for the trapezoid rule of ``c_k``)."""
+    from fishexp.ergodic import ErgodicBasis
+
+    K = min(int(harmonics), problem.basis.K)
+    changes: dict[str, Any] = {}
+    if K != problem.basis.K:
+        changes.update(basis=ErgodicBasis(problem.basis.size, K),
+                       phi=problem.phi[: K + 1, : K + 1].copy())
+    if coarsen > 1:
+        changes.update(dt=problem.dt * coarsen, substeps=problem.substeps * coarsen)
+    return dataclasses.replace(problem, **changes) if changes else problem
+
+
+def coarsen_factor(problem: PlanProblem, harmonics: int, speed: float, options: SearchOptions) -> int:
+    """The time coarsening ``m`` of a stage at ``harmonics`` (see :class:`SearchOptions`)."""
+    n = problem.n_intervals
+    wavelength = 2.0 * min(problem.domain) / max(min(harmonics, problem.basis.K), 1)
+    dt_max = wavelength / options.samples_per_wavelength / max(speed, 1e-9)
+    m = 1
+    while (2 * m <= options.max_coarsen and n % (2 * m) == 0 and n // (2 * m) >= options.min_samples
+           and problem.dt * 2 * m <= dt_max):
+        m *= 2
+    return m
+
+
+def regrid(ctx: Context, z: np.ndarray, w: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """A plan on another sample grid of the same horizon, mapped onto ``ctx``'s dynamics by the
+    PTO projection (LQR feedback along the resampled curve): ``ratio`` = old ``dt`` / new ``dt``
+    (> 1: refine, coarse rates repeated and the fine states re-simulated interval by interval;
+    < 1: coarsen, states subsampled and rates averaged). Saturated whatever the descent metric:
+    the regridded plan keeps inputs and rates in their boxes."""
+    if ratio == 1:
+        return z, w
+    n_new = ctx.n
+    if ratio > 1:
+        r = round(ratio)
+        w_new = np.repeat(w, r, axis=0)
+        alpha = np.empty((n_new + 1, 8))
+        alpha[::r] = z
+        x = z[:-1]
+        for j in range(1, r):  # each coarse interval re-simulated on the fine grid
+            x = np.asarray(ctx.hz.F.map(x.shape[0])(x.T, w.T)).T
+            alpha[j::r] = x
+    else:
+        r = round(1 / ratio)
+        alpha = z[::r].copy()
+        w_new = w.reshape(n_new, r, 2).mean(axis=1)
+    A, B = ctx.hz.linearize(alpha, w_new)
+    K = lqr_gains(A, B, ctx.Qp, ctx.Rp, ctx.options.jit)
+    return ctx.hz.project(ctx.problem.z0, alpha, w_new, K, ctx.limits)
+
+
+def constant_turn_guesses(problem: PlanProblem, hz: Horizon, count: int) -> list[rollout.Guess]:
+    """The ``count`` lowest-J constant-turn guesses (``constant-turn-<index>``)."""
+    scored = []
+    for j, w in enumerate(guesses.candidate_rates(problem)):
+        z = hz.rollout(problem.z0, w)
+        if not np.all(np.isfinite(z)):
+            continue
+        J = objective_parts(problem, z, w).objective
+        if np.isfinite(J):
+            scored.append((J, j, z, w))
+    scored.sort(key=lambda s: (s[0], s[1]))
+    return [rollout.Guess(f"constant-turn-{j}", z, w) for _, j, z, w in scored[:count]]
+
+
+def global_search(
+    problem: PlanProblem,
+    options: PtoOptions,
+    new_context: Callable[[PlanProblem, PtoOptions], Context],
+    new_run: Callable[[Any, np.ndarray, np.ndarray], Run],
+) -> tuple[np.ndarray, np.ndarray, SearchReport]:
+    """The continuation / successive-halving search above; the winner ``(z, w)`` on the
+    problem's grid (not yet polished at ``K``) and the report."""
+    sopts = search_options(options)
+    t0 = time.perf_counter()
+    ctx_full = new_context(problem, options)
+    compile_s = ctx_full.compile_time_s
+    cands = rollout.pdf_guesses(problem, sopts.guesses, options.jit)
+    cands += constant_turn_guesses(problem, ctx_full.hz, sopts.constant_turns)
+    speed = rollout.cruise_speed(problem, max(sopts.guesses.thrusts), options.jit)
+    pool: list[dict[str, Any]] = []
+    for g in cands:
+        J = objective_parts(problem, g.z, g.w).objective
+        if np.isfinite(J):
+            pool.append({"name": g.name, "z": g.z, "w": g.w, "m": 1, "J0": J, "lineage": []})
+    if not pool:
+        raise PlanningError("pto: global search: no finite initial guess")
+    records: dict[str, dict[str, Any]] = {
+        p["name"]: {"guess": p["name"], "objective_initial": p["J0"]} for p in pool}
+    # The stages' iterations count against max_iterations: scaled down when the budget is
+    # small (at most budget_share of it, each stage keeps at least one iteration).
+    total = sum(it for _, it, _ in sopts.stages)
+    shrink = min(1.0, sopts.budget_share * options.max_iterations / max(total, 1))
+    stage_options = dataclasses.replace(options, structured=sopts.structured)
+    for Ks, iters, keep in sopts.stages:
+        iters = max(1, int(iters * shrink))
+        m = coarsen_factor(problem, Ks, speed, sopts)
+        sp = stage_problem(problem, Ks, m)
+        ctx = new_context(sp, stage_options)
+        compile_s += ctx.compile_time_s
+        for p in pool:
+            z, w = regrid(ctx, p["z"], p["w"], p["m"] / m)
+            run = new_run(ctx, z, w)
+            for _ in range(iters):
+                run.iterate()
+                if run.done is not None:
+                    break
+            p["z"], p["w"], p["m"] = run.z, run.w, m
+            zf, wf = (run.z, run.w) if m == 1 else regrid(ctx_full, run.z, run.w, m)
+            Jf = objective_parts(problem, zf, wf).objective
+            p["J"], p["Js"], p["zf"], p["wf"] = Jf, float(run.objective), zf, wf
+            p["lineage"].append({
+                "harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
+                "iterations": len(run.history) - 1, "objective": float(run.objective),
+                "objective_full": float(Jf), "candidates": len(pool),
+                "error": None if run.error is None else str(run.error)})
+        key = "J" if sopts.rank_by == "full" else "Js"
+        pool.sort(key=lambda p: p[key] if np.isfinite(p[key]) else np.inf)
+        for rank, p in enumerate(pool):
+            records[p["name"]][f"objective_k{sp.basis.K}"] = float(p["J"])
+            records[p["name"]][f"rank_k{sp.basis.K}"] = rank
+        pool = pool[: max(int(keep), 1)]
+    win = pool[0]
+    report = SearchReport(win["name"], win["lineage"], list(records.values()),
+                          time.perf_counter() - t0, compile_s)
+    return win["zf"], win["wf"], report
