@@ -1,8 +1,8 @@
 """Ergodic trajectory planning (SPEC §4): the problem (:class:`PlanProblem`), kept apart from the
 methods that solve it, chosen by their options: :class:`PtoOptions` (projection-based trajectory
 optimisation, ``newton`` or ``riccati`` descent metric) or :class:`DirectOptions` (CasADi
-multiple shooting + IPOPT). All methods optimise the same discrete objective
-(:mod:`fishexp.planning.problem`).
+multiple shooting + IPOPT, the Fourier coefficients lifted or the dense transcription). All
+methods optimise the same discrete objective (:mod:`fishexp.planning.problem`).
 """
 
 from __future__ import annotations
@@ -36,6 +36,10 @@ def solve(
 
         return solve_pto(problem, options, callback)
     if isinstance(options, DirectOptions):
+        if options.formulation == "lifted":  # c_k lifted: sparse, build linear in N (lifted.py)
+            from fishexp.planning.lifted import solve_lifted
+
+            return solve_lifted(problem, options, callback)
         from fishexp.planning.direct import solve_direct
 
         return solve_direct(problem, options, callback)

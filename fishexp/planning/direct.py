@@ -23,6 +23,7 @@ import numpy as np
 from fishexp import interrupts
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
+from fishexp.planning.ipopt import iterate_recorder as _iterate_recorder
 from fishexp.planning.options import DirectOptions
 from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
 from fishexp.planning.solution import PlanSolution
@@ -35,47 +36,6 @@ def _trapezoid(n_samples: int) -> np.ndarray:
     from fishexp.ergodic import trapezoid_weights
 
     return np.asarray(trapezoid_weights(n_samples, 1.0), dtype=float)
-
-
-def _iterate_recorder(nx: int, ng: int, npar: int) -> Any:
-    """An IPOPT ``iteration_callback`` storing every primal iterate (``.iterates``)."""
-    import casadi as ca
-
-    class _Recorder(ca.Callback):
-        def __init__(self) -> None:
-            ca.Callback.__init__(self)
-            self.iterates: list[np.ndarray] = []
-            self.construct("plan_direct_iterates", {})
-
-        def get_n_in(self) -> int:
-            return ca.nlpsol_n_out()
-
-        def get_n_out(self) -> int:
-            return 1
-
-        def get_name_in(self, i: int) -> str:
-            return ca.nlpsol_out(i)
-
-        def get_name_out(self, i: int) -> str:
-            return "ret"
-
-        def get_sparsity_in(self, i: int) -> Any:
-            n = ca.nlpsol_out(i)
-            if n in ("f",):
-                return ca.Sparsity.dense(1, 1)
-            if n in ("x", "lam_x"):
-                return ca.Sparsity.dense(nx, 1)
-            if n in ("g", "lam_g"):
-                return ca.Sparsity.dense(ng, 1)
-            if n == "lam_p":
-                return ca.Sparsity.dense(npar, 1)
-            return ca.Sparsity(0, 0)
-
-        def eval(self, arg: Any) -> list[Any]:
-            self.iterates.append(np.asarray(arg[0]).ravel().copy())
-            return [0]
-
-    return _Recorder()
 
 
 def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:

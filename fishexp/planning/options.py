@@ -144,6 +144,32 @@ class RiccatiOptions:
     search_stages: Stages = ((4, 40, 4), (8, 40, 2), (12, 40, 1))
 
 
+@dataclass(frozen=True)
+class LiftedOptions:
+    """IPOPT settings of the lifted direct method (:mod:`fishexp.planning.lifted`).
+
+    max_iter
+        IPOPT ``max_iter``; ``None``: ``max(500, 10 * max_iterations)`` (an interior point
+        method from a cold start needs more iterations than PTO).
+    tol, acceptable_tol, acceptable_iter, mu_strategy, print_level
+        IPOPT's options of those names.
+    max_wall_s
+        IPOPT ``max_wall_time`` per solve (a hard cap for multi-starts).
+    gauss_newton
+        Leave the constraints' curvature out of the Lagrangian Hessian (PSD, no inertia
+        correction, linear convergence).
+    """
+
+    max_iter: int | None = None
+    tol: float = 1e-8
+    acceptable_tol: float = 1e-6
+    acceptable_iter: int = 10
+    mu_strategy: str = "adaptive"
+    max_wall_s: float = 600.0
+    print_level: int = 0
+    gauss_newton: bool = False
+
+
 # --------------------------------------------------------------------------- the methods
 
 
@@ -234,14 +260,20 @@ class PtoOptions:
 class DirectOptions:
     """The direct transcription (SPEC §4 ``direct``): CasADi multiple shooting, IPOPT.
 
-    ``tolerance`` is IPOPT's ``tol`` (clipped to ``[1e-10, 1e-6]``); ``jit`` compiles the shared
-    step function as for PTO; ``initial_rates`` as for PTO (default: PTO's lowest-J guess).
+    ``formulation``: ``"lifted"`` (the Fourier coefficients as NLP variables: sparse, build
+    linear in ``N``; IPOPT settings in ``lifted``) or ``"dense"`` (the plain transcription,
+    whose build grows like ``N^3.6``). ``tolerance`` is the dense IPOPT's ``tol`` (clipped to
+    ``[1e-10, 1e-6]``); ``jit`` compiles the shared step function as for PTO;
+    ``initial_rates`` as for PTO (default: PTO's lowest-J guess; lifted on long horizons: the
+    winner of PTO's global search).
     """
 
     max_iterations: int
     tolerance: float
     jit: bool
     initial_rates: np.ndarray | None = None
+    formulation: Literal["lifted", "dense"] = "lifted"
+    lifted: LiftedOptions = LiftedOptions()
 
 
 SolverOptions = PtoOptions | DirectOptions
