@@ -118,7 +118,10 @@ def build(problem: PlanProblem, options: DirectOptions) -> tuple[tuple[Any, Any]
     return solver, _CACHE[key][1]
 
 
-def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
+def nlp_expressions(problem: PlanProblem, options: DirectOptions) -> dict[str, Any]:
+    """The lifted NLP as MX expressions: symbols ``x``, ``p``, ``lam_f``, ``lam_g``; objective
+    ``f``, constraints ``g``, and the hand-assembled ``jac_g`` (``dg/dx``) and ``hess_lag``
+    (upper triangle of the Hessian of ``lam_f f + lam_g . g``)."""
     import casadi as ca
 
     from fishexp.ergodic import trapezoid_weights
@@ -198,11 +201,19 @@ def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
     hrows = np.concatenate([rows_H.ravel(), rows_h.ravel(), rows_W.ravel(), cols_cc])
     hcols = np.concatenate([cols_H.ravel(), cols_h.ravel(), cols_W.ravel(), cols_cc])
     hess = _assemble(nx, nx, hrows, hcols, hvals)
+    return {"x": x, "p": p, "lam_f": lam_f, "lam_g": lam_g, "f": f, "g": g, "jac_g": jac,
+            "hess_lag": hess}
 
-    jac_g = ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
-    hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
+
+def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
+    import casadi as ca
+
+    e = nlp_expressions(problem, options)
+    x, p, lam_f, lam_g, lo = e["x"], e["p"], e["lam_f"], e["lam_g"], options.lifted
+    jac_g = ca.Function("nlp_jac_g", [x, p], [e["g"], e["jac_g"]], ["x", "p"], ["g", "jac_g_x"])
+    hess_lag = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [e["hess_lag"]],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    recorder = iterate_recorder(nx, ng, r + 5)
+    recorder = iterate_recorder(x.numel(), e["g"].numel(), p.numel())
     opts = {
         "iteration_callback": recorder, "jac_g": jac_g, "hess_lag": hess_lag,
         "show_eval_warnings": False, "print_time": False,
@@ -212,7 +223,7 @@ def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
         "ipopt.max_iter": _max_iter(options), "ipopt.max_wall_time": float(lo.max_wall_s),
         "ipopt.sb": "yes",
     }
-    return ca.nlpsol("plan_lifted", "ipopt", {"x": x, "p": p, "f": f, "g": g}, opts), recorder
+    return ca.nlpsol("plan_lifted", "ipopt", {"x": x, "p": p, "f": e["f"], "g": e["g"]}, opts), recorder
 
 
 def _default_start(
