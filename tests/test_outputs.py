@@ -15,7 +15,14 @@ from typer.testing import CliRunner
 from fishexp.cli import app
 from fishexp.config import load_spec
 from fishexp.csvio import read_csv
-from tests.helpers import REPO, eq23, plan_reintegration_error, track_reintegration_error
+from tests.helpers import (
+    REPO,
+    eq23,
+    ergodic_metric,
+    gaussian_phi,
+    plan_reintegration_error,
+    track_reintegration_error,
+)
 
 runner = CliRunner()
 
@@ -23,45 +30,6 @@ SMALL_PHYSICAL = [
     "plan.horizon=60", "plan.dt=0.5", "plan.harmonics=8", "plan.max_iterations=8",
     "track.horizon=5", "track.control_horizon=5", "track.duration=30",
 ]
-
-
-def gaussian_phi(spec, K: int) -> np.ndarray:
-    """phi_k of the spec's Gaussian by brute-force quadrature on a fine grid."""
-    L1, L2 = spec.domain.size
-    x = np.linspace(0, L1, 1201)
-    y = np.linspace(0, L2, 401)
-    gx, gy = np.meshgrid(x, y, indexing="ij")
-    mean = np.array(spec.pdf.mean)
-    inv = np.linalg.inv(np.array(spec.pdf.cov))
-    d = np.stack([gx - mean[0], gy - mean[1]], -1)
-    dens = np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, inv, d))
-    wx = np.full(x.size, x[1] - x[0])
-    wx[[0, -1]] /= 2
-    wy = np.full(y.size, y[1] - y[0])
-    wy[[0, -1]] /= 2
-    W = np.outer(wx, wy)
-    dens /= np.sum(dens * W)
-    phi = np.zeros((K + 1, K + 1))
-    for k1 in range(K + 1):
-        for k2 in range(K + 1):
-            h = math.sqrt((L1 if k1 == 0 else L1 / 2) * (L2 if k2 == 0 else L2 / 2))
-            F = np.cos(k1 * np.pi * gx / L1) * np.cos(k2 * np.pi * gy / L2) / h
-            phi[k1, k2] = np.sum(dens * F * W)
-    return phi
-
-
-def ergodic_metric(X: np.ndarray, Y: np.ndarray, phi: np.ndarray, L1: float, L2: float) -> float:
-    K = phi.shape[0] - 1
-    w = np.ones(X.size)
-    w[[0, -1]] = 0.5
-    w /= w.sum()
-    E = 0.0
-    for k1 in range(K + 1):
-        for k2 in range(K + 1):
-            h = math.sqrt((L1 if k1 == 0 else L1 / 2) * (L2 if k2 == 0 else L2 / 2))
-            c = np.sum(w * np.cos(k1 * np.pi * X / L1) * np.cos(k2 * np.pi * Y / L2)) / h
-            E += (1 + k1**2 + k2**2) ** -1.5 * (c - phi[k1, k2]) ** 2
-    return E
 
 
 # ----------------------------------------------------------------------------- fixtures

@@ -1,37 +1,60 @@
-"""The route a physical-size plan takes (N = 600: adjoint-sweep condensing, barrier-only bounds
-above the QP size, threaded BLAS above the single-thread limit) gives a true, feasible,
-converging plan. Slow (a 5-minute plan), still run by ``make test``."""
+"""The route a physical-size plan takes (N = 600: the global search, then the O(N) structured
+newton polish; no condensed matrix, no dense QP, one BLAS thread) gives a true, feasible plan
+that swims the PDF: checked independently from the files `fishexp plan` writes (E recomputed
+from plan.csv by quadrature, re-integration of every row, boxes, domain). Slow (a 5-minute plan),
+still run by ``make test``."""
 
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 import fishexp
 from fishexp import build
-from fishexp.planning.condensing import choose_route
-from tests.helpers import EXPERIMENTS, plan_reintegration_error
+from fishexp.cli import app
+from fishexp.csvio import read_csv
+from fishexp.planning import search
+from tests.helpers import EXPERIMENTS, ergodic_metric, gaussian_phi, plan_reintegration_error
 
 
 @pytest.mark.slow
-def test_physical_plan_of_600_samples() -> None:
+def test_physical_plan_of_600_samples(tmp_path) -> None:
     spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml")
     problem, options = build.plan_problem(spec), build.plan_options(spec)
     n = problem.n_intervals
     assert n == 600
-    # The default options take the long-horizon route: sweeps, no dense QP, threaded BLAS.
-    rows = (spec.plan.harmonics + 1) ** 2
-    assert choose_route(options.condensing, n, rows, 4, options.sweep_min_n) == "sweep"
-    assert 2 * n > options.qp_max_variables and n > options.single_thread_max_n
-    seen: list[dict[str, float]] = []
-    plan = fishexp.plan(spec, callback=seen.append)
-    m = plan.metrics
-    J = [h["objective"] for h in seen]
-    assert J[-1] < 0.5 * J[0] and all(b <= a + 1e-12 for a, b in itertools.pairwise(J))
+    # The default options take the long-horizon route.
+    assert search.use_search(problem, options) and n >= options.structured.min_n
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["plan", str(EXPERIMENTS / "physical.yaml"), "--out", str(out), "-q"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())["plan"]
+    # What the search did is recorded.
+    assert isinstance(m["initial_guess"], str) and m["initial_guess"]
+    assert [s["harmonics"] for s in m["stages"]][-1] <= spec.plan.harmonics
+    assert m["iterations"] + m["search_iterations"] <= spec.plan.max_iterations
+    # Independent checks of the written plan.
+    plan = read_csv(out / "plan.csv")
+    L1, L2 = spec.domain.size
+    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
+    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
+    assert plan_reintegration_error(plan, spec) < 5e-4
+    c = spec.constraints
+    assert np.all(np.abs(np.degrees(plan["alpha0"])) <= c.alpha0_deg[1] + 1e-9)
+    assert np.all(np.degrees(plan["alpha_a"]) >= c.alpha_a_deg[0] - 1e-9)
+    assert np.all(np.degrees(plan["alpha_a"]) <= c.alpha_a_deg[1] + 1e-9)
+    assert np.all(np.abs(plan["w1"]) <= c.rate + 1e-9) and np.all(np.abs(plan["w2"]) <= c.rate + 1e-9)
+    assert plan["X"].min() >= 0 and plan["X"].max() <= L1 and plan["Y"].min() >= 0 and plan["Y"].max() <= L2
     assert m["max_input_violation"] == 0 and m["max_rate_violation"] == 0 and m["max_domain_violation"] == 0
-    assert m["ergodic_metric"] < 1e-3
-    cols = plan.columns()
-    assert plan_reintegration_error(cols, spec) < 5e-4
-    assert np.all(np.diff(cols["t"]) > 0) and cols["t"][-1] == pytest.approx(spec.plan.horizon)
+    # The good basin (issue 11): a long path, not the slow circle around the peak (6.8 m).
+    path = float(np.sum(np.hypot(np.diff(plan["X"]), np.diff(plan["Y"]))))
+    assert m["path_length_m"] == pytest.approx(path, rel=1e-6) and path >= 12.0
+    assert m["ergodic_metric"] < 1e-4
+    # The polish is a monotone descent from the search's winner.
+    J = read_csv(out / "plan_iterations.csv")["objective"]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(J))
+    assert np.all(np.diff(plan["t"]) > 0) and plan["t"][-1] == pytest.approx(spec.plan.horizon)

@@ -1,0 +1,68 @@
+"""The lifted direct method (issue 11 item 3): its hand-assembled derivatives are CasADi's, and it
+solves the same problem as the dense transcription."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+import fishexp
+from fishexp import build
+from fishexp.planning import DirectOptions, plan_metrics, solve
+from fishexp.planning.lifted import multi_start, nlp_expressions
+from tests.helpers import EXPERIMENTS
+
+
+def physical(*overrides: str):
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", ["plan.method=direct", *overrides])
+    options = build.plan_options(spec)
+    assert isinstance(options, DirectOptions) and options.formulation == "lifted"  # the default
+    return build.plan_problem(spec), options
+
+
+def test_lifted_derivatives_are_the_exact_ones() -> None:
+    import casadi as ca
+
+    p, opts = physical("plan.horizon=3", "plan.harmonics=3")
+    e = nlp_expressions(p, opts)
+    x, pp, lf, lg = e["x"], e["p"], e["lam_f"], e["lam_g"]
+    lag = lf * e["f"] + ca.dot(lg, e["g"])
+    ref = ca.Function("ref", [x, pp, lf, lg], [ca.jacobian(e["g"], x), ca.triu(ca.hessian(lag, x)[0])])
+    mine = ca.Function("mine", [x, pp, lf, lg], [e["jac_g"], ca.triu(e["hess_lag"])])
+    rng = np.random.default_rng(1)
+    n = p.n_intervals
+    z = np.tile(p.z0, (n + 1, 1)) + 0.05 * rng.standard_normal((n + 1, 8))
+    c = rng.standard_normal((p.basis.K + 1) ** 2)
+    xv = np.concatenate([z.ravel(), 0.1 * rng.standard_normal(2 * n), c])
+    pv = np.concatenate([p.phi.ravel(order="F"), [p.ergodic_weight], p.control_weight.ravel(order="F")])
+    lgv = rng.standard_normal(e["g"].numel())
+    for got, want in zip(mine(xv, pv, 0.7, lgv), ref(xv, pv, 0.7, lgv), strict=True):
+        got, want = np.asarray(ca.densify(got)), np.asarray(ca.densify(want))
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.max(np.abs(want)))
+
+
+def test_lifted_direct_matches_the_dense_transcription() -> None:
+    p, opts = physical("plan.horizon=20", "plan.harmonics=6", "plan.max_iterations=200")
+    dense = solve(p, replace(opts, formulation="dense"))
+    lifted = solve(p, opts)
+    assert lifted.converged and lifted.method == "direct"
+    assert lifted.objective <= dense.objective * (1 + 1e-3)
+    m = plan_metrics(p, lifted)
+    assert m["direct_formulation"] == "lifted" and m["max_gap"] < 1e-6
+    assert m["max_input_violation"] <= 1e-7 and m["max_rate_violation"] <= 1e-7
+    assert m["max_domain_violation"] <= 1e-7
+    h = lifted.history
+    assert h[0]["iteration"] == 0 and h[-1]["objective"] == lifted.objective
+
+
+def test_multi_start_keeps_the_best_feasible_plan() -> None:
+    from fishexp.planning.dynamics import horizon
+    from fishexp.planning.guesses import starts
+
+    p, opts = physical("plan.horizon=10", "plan.harmonics=4", "plan.max_iterations=50")
+    hz, _ = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals, True)
+    found = starts(p, None, hz)[:3]
+    best, records = multi_start(p, opts, [(f"g{i}", z, w) for i, (z, w) in enumerate(found)])
+    assert len(records) == 3 and all(r["max_gap"] < 1e-6 for r in records)
+    assert best.objective == min(r["objective"] for r in records)

@@ -1,0 +1,88 @@
+"""Global search before polish (issue 11 item 1, SPEC §4): PDF-shaped guesses, coarse-to-fine
+stages, and what the search did recorded in the metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fishexp
+from fishexp import build
+from fishexp.planning import plan_metrics, search, solve
+from fishexp.planning.dynamics import horizon
+from fishexp.planning.options import GuessOptions
+from fishexp.planning.problem import objective_parts
+from fishexp.planning.rollout import pdf_guesses
+from tests.helpers import EXPERIMENTS
+
+
+def physical(*overrides: str):
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", list(overrides))
+    return build.plan_problem(spec), build.plan_options(spec)
+
+
+def test_guesses_are_feasible_and_swim_the_pdf() -> None:
+    p, _ = physical("plan.horizon=100")
+    gs = pdf_guesses(p, GuessOptions(), True)
+    assert len(gs) >= 12 and len({g.name for g in gs}) == len(gs)
+    for g in gs:
+        assert np.all(np.isfinite(g.z)) and g.z.shape == (p.n_intervals + 1, 8)
+        assert p.box.box_violation(g.z[:, 6:8]) == 0.0 and p.box.rate_violation(g.w) == 0.0
+        np.testing.assert_allclose(g.z[0], p.z0)
+    # Each guess is a true trajectory of the planner's dynamics under its rates.
+    hz, _ = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals, True)
+    for g in gs[:3]:
+        np.testing.assert_allclose(hz.rollout(p.z0, g.w), g.z, rtol=0, atol=1e-9)
+    # Swimming the PDF: the best of them covers it better than the best constant-turn guess.
+    best_pdf = min(objective_parts(p, g.z, g.w).ergodic_metric for g in gs)
+    turns = search.constant_turn_guesses(p, hz, 3)
+    assert best_pdf < min(objective_parts(p, g.z, g.w).ergodic_metric for g in turns)
+
+
+def test_a_coarse_stage_is_the_fine_plan_with_held_rates() -> None:
+    p, _ = physical("plan.horizon=100")
+    coarse = search.stage_problem(p, 8, 4)
+    assert coarse.n_intervals == p.n_intervals // 4 and coarse.basis.K == 8
+    np.testing.assert_array_equal(coarse.phi, p.phi[:9, :9])
+    hz_c, _ = horizon(coarse.model, coarse.inputs, coarse.dt, coarse.substeps, coarse.n_intervals, True)
+    hz_f, _ = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals, True)
+    nc = coarse.n_intervals
+    w = np.column_stack([0.3 * np.sin(np.arange(nc) / 5.0), np.full(nc, 0.01)])
+    zc = hz_c.rollout(p.z0, w)
+    zf = hz_f.rollout(p.z0, np.repeat(w, 4, axis=0))
+    np.testing.assert_allclose(zf[::4], zc, rtol=0, atol=1e-10)
+
+
+def test_global_search_is_recorded_in_the_metrics() -> None:
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=30")
+    assert p.n_intervals == 200 and search.use_search(p, opts)
+    seen: list[dict[str, float]] = []
+    r = solve(p, opts, seen.append)
+    m = plan_metrics(p, r)
+    assert isinstance(m["initial_guess"], str) and m["initial_guess"]
+    assert m["initial_guess"] in {c["guess"] for c in m["search_candidates"]}
+    keys = {"harmonics", "coarsen", "iterations", "objective"}
+    assert m["stages"] and all(keys <= set(s) for s in m["stages"])
+    assert [s["harmonics"] for s in m["stages"]] == sorted(s["harmonics"] for s in m["stages"])
+    assert m["stages"][-1]["harmonics"] <= 8
+    # The search's iterations count against the budget; the history is the polish's.
+    assert m["search_iterations"] == sum(s["iterations"] for s in m["stages"])
+    assert r.iterations + m["search_iterations"] <= 30
+    assert len(seen) == len(r.history)
+    assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
+    assert m["max_domain_violation"] <= 1e-9
+    path = float(np.sum(np.hypot(*np.diff(r.z[:, 3:5], axis=0).T)))
+    assert m["path_length_m"] == pytest.approx(path, rel=1e-12) and path > 0
+    # The objective is that of the returned plan.
+    assert objective_parts(p, r.z, r.w).objective == pytest.approx(r.objective, rel=1e-12)
+
+
+def test_short_horizons_and_user_guesses_do_not_search() -> None:
+    p, opts = physical("plan.horizon=50")
+    assert p.n_intervals == 100 and not search.use_search(p, opts)
+    from dataclasses import replace
+
+    p2, opts2 = physical("plan.horizon=100")
+    assert not search.use_search(p2, replace(opts2, initial_rates=np.zeros((200, 2))))
+    r = solve(p2, replace(opts2, initial_rates=np.zeros((200, 2)), max_iterations=2))
+    assert "initial_guess" not in plan_metrics(p2, r)
