@@ -14,6 +14,7 @@ time (IPOPT iterations of one problem cost about the same); such figures are fla
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -48,7 +49,10 @@ def options_for(problem: Any, method: str, descent: str, max_iterations: int | N
     its = defaults.max_iterations if max_iterations is None else int(max_iterations)
     tol = defaults.tolerance
     if method == "direct":
-        return DirectOptions(max_iterations=its, tolerance=tol, jit=True)
+        opts = DirectOptions(max_iterations=its, tolerance=tol, jit=True)
+        if max_iterations is not None:  # a cap: IPOPT's own limit (lifted's default is 10x the budget)
+            opts = dataclasses.replace(opts, lifted=dataclasses.replace(opts.lifted, max_iter=its))
+        return opts
     rates = None
     if descent == "newton1":
         hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps,
@@ -73,15 +77,18 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
 
     opts = options_for(problem, method, descent, max_iterations)
     stamps: list[float] = []
-    t_call = time.perf_counter()
+    t_call, c_call = time.perf_counter(), time.process_time()
     error = None
     try:
         r = solve(problem, opts, lambda rec: stamps.append(time.perf_counter()))
     except PlanningError as exc:  # record the failure, keep benchmarking
         r, error = exc.result, str(exc)
-    wall = time.perf_counter() - t_call
+    wall, cpu = time.perf_counter() - t_call, time.process_time() - c_call
     if r is None:
-        return {"wall_s": wall, "error": error}
+        return {"wall_s": wall, "cpu_s": cpu, "error": error}
+    import numpy as np
+
+    path = float(np.sum(np.hypot(*np.diff(r.z[:, 3:5], axis=0).T)))
     objs = [float(h["objective"]) for h in r.history]
     if method == "pto":
         # Time from the start of the iterations (build excluded) to each record.
@@ -95,7 +102,7 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
     # gaps (microseconds) are not iterations and are left out of the per-iteration time.
     iter_times = [b - a for a, b in itertools.pairwise(t_hist) if b - a > BURST_S]
     return {
-        "wall_s": wall, "solve_s": r.solve_time_s, "build_s": r.build_time_s,
+        "wall_s": wall, "cpu_s": cpu, "solve_s": r.solve_time_s, "build_s": r.build_time_s,
         "iterations": r.iterations, "objective": r.objective, "E": r.ergodic_metric,
         "control_effort": r.control_effort, "barrier": r.barrier, "converged": r.converged,
         "message": r.message, "error": error, "max_iterations": opts.max_iterations,
@@ -104,6 +111,9 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
         "iteration_time_median_s": median(iter_times) if not interpolated else (
             r.solve_time_s / r.iterations if r.iterations else None),
         "ms_per_iteration": 1e3 * r.solve_time_s / r.iterations if r.iterations else None,
+        "path_m": path, "initial_guess": r.info.get("initial_guess"),
+        "stages": r.info.get("stages"), "search_iterations": r.info.get("search_iterations"),
+        "search_s": r.info.get("search_time_s"),
     }
 
 
@@ -164,12 +174,16 @@ def bench_methods(
         runs = m["runs"]
         m["summary"] = {
             "wall_s": median(r["wall_s"] for r in runs),
+            "cpu_s": median(r.get("cpu_s") for r in runs),
             "solve_s": median(r.get("solve_s") for r in runs),
             "solve_s_stats": stats(r.get("solve_s") for r in runs),
             "build_s": m["first_build_s"],
             "iterations": median(r.get("iterations") for r in runs),
             "objective": median(r.get("objective") for r in runs),
             "E": median(r.get("E") for r in runs),
+            "path_m": median(r.get("path_m") for r in runs),
+            "initial_guess": runs[-1].get("initial_guess"),
+            "search_iterations": runs[-1].get("search_iterations"),
             "converged": all(bool(r.get("converged")) for r in runs),
             "message": runs[-1].get("message"),
             "ms_per_iteration": median(r.get("ms_per_iteration") for r in runs),
@@ -188,10 +202,10 @@ def bench_methods(
 
 
 def _direct_build_only(problem: Any, cap: int | None) -> dict[str, Any]:
-    from fishexp.planning import direct
+    from fishexp.planning import lifted
 
     t0 = time.perf_counter()
-    direct._solver(problem, options_for(problem, "direct", "", cap))  # private: builds the NLP
+    lifted.build(problem, options_for(problem, "direct", "", cap))  # builds (and caches) the NLP
     return {"build_s": time.perf_counter() - t0, "build_only": True}
 
 
@@ -230,3 +244,109 @@ def bench_growth(
             "grid": grid, "slope_vs_N": slopes_n, "slope_vs_K": slopes_k,
             "slope_vs_N_median": median(v for v in slopes_n.values() if v is not None),
             "slope_vs_K_median": median(v for v in slopes_k.values() if v is not None)}
+
+
+def bench_growth_physical(samples: list[int], max_iterations: int, log: Any = print) -> dict[str, Any]:
+    """pto/newton ms per live iteration on the physical problem (K = 20, dt = 0.5) against N
+    (horizon varied), single start (no search, no multi-start): the goal's growth figure."""
+    spec = EXPERIMENTS / "physical.yaml"
+    timed_solve(problem_for(spec, [f"plan.horizon={samples[0] * 0.5!r}"]), "pto", "newton1", 2)
+    rows = []
+    for N in samples:
+        pr = problem_for(spec, [f"plan.horizon={round(N * 0.5, 10)!r}"])
+        r = timed_solve(pr, "pto", "newton1", max_iterations)
+        rows.append({"N": N, "iteration_s": r.get("iteration_time_median_s"),
+                     "iterations": r.get("iterations"), "objective": r.get("objective"),
+                     "error": r.get("error")})
+        log(f"  growth physical N={N:5d}  {1e3 * (rows[-1]['iteration_s'] or math.nan):8.2f} ms/it")
+    return {"samples": samples, "rows": rows, "max_iterations": max_iterations,
+            "slope_vs_N": loglog_slope([r["N"] for r in rows], [r["iteration_s"] for r in rows])}
+
+
+def full_plan_rss(spec: str, overrides: list[str], log: Any = print) -> dict[str, Any]:
+    """One default ``fishexp plan`` in a subprocess under ``/usr/bin/time -v``: wall, peak RSS and
+    the run's metrics (solve time, J, path, initial guess)."""
+    import json
+    import os
+    import re
+    import subprocess
+    import sys
+    import tempfile
+
+    exe = Path(sys.executable).parent / "fishexp"
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        cmd = [str(exe), "plan", str(EXPERIMENTS / spec), "--out", str(out), "-q"]
+        for o in overrides:
+            cmd += ["--set", o]
+        timer = ["/usr/bin/time", "-v"] if Path("/usr/bin/time").exists() else []
+        t0 = time.perf_counter()
+        p = subprocess.run(timer + cmd, capture_output=True, text=True, env=dict(os.environ))
+        wall = time.perf_counter() - t0
+        rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr)
+        cpu = [float(v) for v in re.findall(r"(?:User|System) time \(seconds\): ([0-9.]+)", p.stderr)]
+        m = {}
+        if (out / "metrics.json").exists():
+            m = json.loads((out / "metrics.json").read_text()).get("plan", {})
+    res = {"spec": spec, "overrides": overrides, "wall_s": wall, "returncode": p.returncode,
+           "peak_rss_mb": int(rss.group(1)) / 1024 if rss else None, "cpu_s": sum(cpu) if cpu else None,
+           **{k: m.get(k) for k in ("solve_time_s", "objective", "ergodic_metric", "iterations",
+                                     "path_length_m", "initial_guess", "search_iterations")}}
+    log(f"  full plan {spec} {' '.join(overrides)}: solve {res['solve_time_s']} s (process CPU "
+        f"{res['cpu_s']} s), peak RSS {res['peak_rss_mb']} MB, J {res['objective']}")
+    return res
+
+
+def bench_reference(name: str, spec_path: Path, starts: int, wall_cap_s: float, log: Any = print,
+                    polish: bool = True) -> dict[str, Any]:
+    """The direct (lifted IPOPT) multi-start reference: IPOPT from ``starts`` PDF-shaped and
+    constant-turn initial guesses (:mod:`fishexp.planning.rollout`, ``search``), each capped at
+    ``wall_cap_s``; with ``polish``, also IPOPT from the default planner's plan (for "the best
+    any method finds")."""
+    from fishexp.planning import lifted, search, solve
+    from fishexp.planning.dynamics import horizon
+    from fishexp.planning.options import GuessOptions
+    from fishexp.planning.rollout import pdf_guesses
+
+    problem = problem_for(spec_path)
+    hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, problem.n_intervals, True)
+    G = pdf_guesses(problem, GuessOptions(), True) + search.constant_turn_guesses(problem, hz, 2)
+    # Interleaved over cruise thrusts and patterns, so that a short list spans both.
+    by_tag: dict[str, list[Any]] = {}
+    for g in G:
+        by_tag.setdefault(g.name.rsplit("-", 1)[-1] if "-t" in g.name else "ct", []).append(g)
+    tags = [t for t in by_tag if t != "ct"]
+    n_pat = max(len(by_tag[t]) for t in tags)
+    order = []
+    for rnd in range(n_pat):  # round rnd: thrust t takes pattern (rnd + 2 t) mod n_pat
+        for t, tag in enumerate(tags):
+            j = (rnd + 2 * t) % n_pat
+            if j < len(by_tag[tag]):
+                order.append(by_tag[tag][j])
+    order += [g for g in G if all(g is not o for o in order)]
+    base = options_for(problem, "direct", "", None)
+    opts = dataclasses.replace(base, lifted=dataclasses.replace(base.lifted, max_wall_s=wall_cap_s))
+    t0 = time.perf_counter()
+    lifted.build(problem, opts)
+    build_s = time.perf_counter() - t0
+    starts_list = [(g.name, g.z, g.w) for g in order[:starts]]
+    best, records = lifted.multi_start(problem, opts, starts_list, log=lambda m: log(f"  {name}" + m))
+    out: dict[str, Any] = {"problem": name, "starts": len(starts_list), "build_s": build_s,
+                           "records": records, "best_objective": best.objective, "best_guess": None}
+    for rec in records:
+        if rec.get("objective") == best.objective:
+            out["best_guess"] = rec["guess"]
+    if polish:
+        pto = solve(problem, options_for(problem, "pto", "newton", None))
+        c0 = time.process_time()
+        r = lifted.solve_lifted(problem, opts, initial=(pto.z, pto.w))
+        out["polish"] = {"from": "pto_newton", "pto_objective": pto.objective, "objective": r.objective,
+                         "solve_s": r.solve_time_s, "cpu_s": time.process_time() - c0,
+                         "iterations": r.iterations, "message": r.message,
+                         "max_gap": r.info.get("max_gap")}
+        log(f"  {name} IPOPT from the default plan (J {pto.objective:.6g}): J {r.objective:.6g} "
+            f"({r.solve_time_s:.1f} s)")
+        if r.info.get("max_gap", 1.0) < 1e-6:
+            out["best_any_objective"] = min(best.objective, r.objective)
+    out.setdefault("best_any_objective", best.objective)
+    return out

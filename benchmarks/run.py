@@ -1,6 +1,7 @@
 """fishexp benchmarks: the single entry point (``make bench`` runs it).
 
     .venv/bin/python benchmarks/run.py [--quick] [--out PATH] [--only plan,growth,nmpc,dompc,pipeline]
+    .venv/bin/python benchmarks/run.py --only reference     # direct multi-start, not in the default run
 
 Prints rich tables and writes one JSON file (default ``results/bench-<YYYYmmdd-HHMMSS>.json``).
 See ``benchmarks/README.md`` for what every figure means.
@@ -24,19 +25,29 @@ from common import EXPERIMENTS, ROOT, fmt, machine, ms, pin_threads
 
 pin_threads()  # before numpy / casadi are imported
 
-SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep")
+SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep", "reference")
+#: Run by default (``reference``, the direct multi-start of issue 11, takes ~20-60 min: ask for it).
+DEFAULT_SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep")
+PROBLEMS = ("paper", "physical", "mixture")
 
 #: Repetition counts. Full: ~8-10 min on the 2-core machine; quick: ~3 min.
 PROFILES: dict[str, dict[str, Any]] = {
     "full": {
         "plan_reps": {"paper": {"pto_newton": 5, "pto_newton_1start": 5, "pto_riccati": 5, "direct": 3},
-                      "physical": {"pto_newton": 1, "pto_newton_1start": 1, "pto_riccati": 3,
-                                   "direct": 0}},
-        # Physical: pto/newton runs to convergence (spec's max_iterations = 100, ~0.5 s per
-        # iteration at N = 600); direct only with --direct-physical (its NLP build takes ~10 min).
-        "plan_caps": {"paper": {}, "physical": {"direct": 30}},
-        "direct_build_samples": [50, 100, 200],
+                      "physical": {"pto_newton": 3, "pto_newton_1start": 1, "pto_riccati": 1,
+                                   "direct": 1},
+                      "mixture": {"pto_newton": 3, "pto_riccati": 0, "direct": 0}},
+        # riccati: issue 10 item 4's budget of 500 iterations; direct (lifted) on its own
+        # iteration limit (physical: ~100 s; mixture: with --direct-mixture).
+        "plan_caps": {"paper": {"pto_riccati": 500}, "physical": {"pto_riccati": 500},
+                      "mixture": {}},
+        "direct_build_samples": [50, 100, 200, 400, 600, 1200],
         "growth_K": [5, 10, 20, 40], "growth_N": [25, 50, 100, 200], "growth_iters": 10,
+        "growth_physical_N": [50, 100, 200, 400, 600, 1200, 2400], "growth_physical_iters": 6,
+        "full_plans": [["physical.yaml", []], ["physical.yaml", ["plan.horizon=1200"]],
+                       ["mixture.yaml", []]],
+        "reference_starts": 8, "reference_wall_s": 600.0, "reference_polish": True,
+        "reference_problems": ["physical", "mixture"],
         "nmpc_duration": 120.0, "nmpc_warmup": 10.0, "nmpc_reps": 3,
         "pipeline_reps": 3,
         "sweep_cases": 4,
@@ -44,11 +55,16 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {
         "plan_reps": {"paper": {"pto_newton": 2, "pto_newton_1start": 2, "pto_riccati": 2, "direct": 1},
                       "physical": {"pto_newton": 1, "pto_newton_1start": 1, "pto_riccati": 1,
-                                   "direct": 0}},
+                                   "direct": 0},
+                      "mixture": {"pto_newton": 1}},
         "plan_caps": {"paper": {}, "physical": {"pto_newton": 3, "pto_newton_1start": 3, "pto_riccati": 20,
-                                                "direct": 10}},
+                                                "direct": 10}, "mixture": {}},
         "direct_build_samples": [],
         "growth_K": [5, 20], "growth_N": [25, 50, 100], "growth_iters": 5,
+        "growth_physical_N": [50, 100], "growth_physical_iters": 2,
+        "full_plans": [],
+        "reference_starts": 8, "reference_wall_s": 300.0, "reference_polish": True,
+        "reference_problems": ["physical"],
         "nmpc_duration": 30.0, "nmpc_warmup": 5.0, "nmpc_reps": 1,
         "pipeline_reps": 1,
         "sweep_cases": 2,
@@ -65,33 +81,34 @@ def run_plan(prof: dict[str, Any]) -> dict[str, Any]:
     import bench_plan
 
     out: dict[str, Any] = {}
-    for name in ("paper", "physical"):
-        reps = prof["plan_reps"][name]
+    for name in PROBLEMS:
+        reps = prof["plan_reps"].get(name, {})
+        if not reps:
+            continue
         out[name] = bench_plan.bench_methods(name, EXPERIMENTS / f"{name}.yaml", reps,
-                                             prof["plan_caps"][name], log=log)
-        if name == "physical" and reps.get("direct", 0) == 0:
+                                             prof["plan_caps"].get(name, {}), log=log)
+        if name != "paper" and reps.get("direct", 0) == 0:
             out[name]["methods"]["direct"] = {"skipped": (
-                "direct on the physical problem (N = 600) is not run: building its IPOPT NLP "
-                "alone grows ~N^3.5 (CasADi star colouring of the dense ergodic Hessian, see "
-                "direct_build); run it with --direct-physical")}
+                f"direct (lifted IPOPT) on {name} not run in this profile (~100 s at N = 600); "
+                "--set plan_reps=... or the reference section")}
     if prof["direct_build_samples"]:
         out["direct_build"] = direct_build_scaling(prof["direct_build_samples"])
     return out
 
 
 def direct_build_scaling(samples: list[int]) -> dict[str, Any]:
-    """Build time of the direct NLP on the physical problem for shorter horizons (dt fixed)."""
+    """Build time of the direct (lifted) NLP on the physical problem against N (dt fixed)."""
     import bench_plan
     from common import loglog_slope
 
-    from fishexp.planning import direct
+    from fishexp.planning import lifted
 
     rows = []
     for n in samples:
         pr = bench_plan.problem_for(EXPERIMENTS / "physical.yaml", [f"plan.horizon={n * 0.5!r}"])
-        direct._NLP_CACHE.clear()  # private: force the build
+        lifted._CACHE.clear()  # private: force the build
         t0 = time.perf_counter()
-        direct._solver(pr, bench_plan.options_for(pr, "direct", "", 3))
+        lifted.build(pr, bench_plan.options_for(pr, "direct", "", 3))
         rows.append({"N": n, "build_s": time.perf_counter() - t0})
         log(f"  direct NLP build, physical N={n}: {rows[-1]['build_s']:.2f} s")
     slope = loglog_slope([r["N"] for r in rows], [r["build_s"] for r in rows])
@@ -105,8 +122,26 @@ def direct_build_scaling(samples: list[int]) -> dict[str, Any]:
 def run_growth(prof: dict[str, Any]) -> dict[str, Any]:
     import bench_plan
 
-    return bench_plan.bench_growth(EXPERIMENTS / "paper.yaml", prof["growth_K"], prof["growth_N"],
-                                   prof["growth_iters"], log=log)
+    g = bench_plan.bench_growth(EXPERIMENTS / "paper.yaml", prof["growth_K"], prof["growth_N"],
+                                prof["growth_iters"], log=log)
+    if prof.get("growth_physical_N"):
+        g["physical"] = bench_plan.bench_growth_physical(prof["growth_physical_N"],
+                                                         prof["growth_physical_iters"], log=log)
+    g["full_plans"] = [bench_plan.full_plan_rss(spec, ov, log=log) for spec, ov in prof.get("full_plans", [])]
+    return g
+
+
+def run_reference(prof: dict[str, Any]) -> dict[str, Any]:
+    """Issue 11's reference: direct (lifted IPOPT) multi-start on physical and mixture, and IPOPT
+    from the default planner's plan."""
+    import bench_plan
+
+    out = {}
+    for name in prof["reference_problems"]:
+        out[name] = bench_plan.bench_reference(name, EXPERIMENTS / f"{name}.yaml", prof["reference_starts"],
+                                               prof["reference_wall_s"], log=log,
+                                               polish=prof["reference_polish"])
+    return out
 
 
 def run_nmpc(prof: dict[str, Any], cache_dir: Path | None, configs: list[str] | None) -> dict[str, Any]:
@@ -140,12 +175,13 @@ def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
     """The stable keys of the issue (``nmpc.<solver>_median_s``, ``plan.<problem>.<method>_s``...)."""
     k: dict[str, Any] = {}
     plan = res.get("plan", {})
-    for prob in ("paper", "physical"):
+    for prob in PROBLEMS:
         for meth, m in plan.get(prob, {}).get("methods", {}).items():
             s = m.get("summary")
             if not s:
                 continue
             for suffix, key in (("_s", "solve_s"), ("_objective", "objective"), ("_E", "ergodic"),
+                                ("_path_m", "path_m"),
                                 ("_iterations", "iterations"), ("_ms_per_iteration", "ms_per_iteration"),
                                 ("_time_to_1pct_s", "time_to_1pct_s"), ("_build_s", "build_s")):
                 val = s.get("E") if key == "ergodic" else s.get(key)
@@ -156,6 +192,19 @@ def flat_keys(res: dict[str, Any]) -> dict[str, Any]:
     if g:
         k["plan.growth.slope_vs_N"] = g["slope_vs_N_median"]
         k["plan.growth.slope_vs_K"] = g["slope_vs_K_median"]
+        if g.get("physical"):
+            k["plan.growth.physical_slope_vs_N"] = g["physical"]["slope_vs_N"]
+        for fp in g.get("full_plans", []):
+            ov = "_".join(fp["overrides"]).replace("plan.horizon=", "T")
+            tag = fp["spec"].removesuffix(".yaml") + ("_" + ov if ov else "")
+            k[f"plan.full.{tag}.solve_s"] = fp.get("solve_time_s")
+            k[f"plan.full.{tag}.peak_rss_mb"] = fp.get("peak_rss_mb")
+            k[f"plan.full.{tag}.objective"] = fp.get("objective")
+    for name, ref in res.get("reference", {}).items():
+        k[f"plan.reference.{name}.direct_multistart_best_objective"] = ref.get("best_objective")
+        k[f"plan.reference.{name}.starts"] = ref.get("starts")
+        k[f"plan.reference.{name}.best_any_objective"] = ref.get("best_any_objective")
+        k[f"plan.reference.{name}.polish_objective"] = (ref.get("polish") or {}).get("objective")
     nm = res.get("nmpc", {})
     best = None
     for name, e in nm.items():
@@ -231,6 +280,37 @@ def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
     sl = k.get("plan.growth.slope_vs_N")
     if sl is not None:
         add("cost growth in N (time/iteration, log-log slope)", f"{sl:.2f}", "~1 (<= 1.3)", sl <= 1.3)
+    sp = k.get("plan.growth.physical_slope_vs_N")
+    if sp is not None:
+        add("newton ms/iteration vs N, physical K = 20, N = 50..2400 (slope)", f"{sp:.2f}", "<= 1.15",
+            sp <= 1.15)
+    for prob, t_max in (("physical", 5.0), ("mixture", 15.0)):
+        j, t = k.get(f"plan.{prob}.pto_newton_objective"), k.get(f"plan.{prob}.pto_newton_s")
+        if j is None or t is None:
+            continue
+        ref = k.get(f"plan.reference.{prob}.direct_multistart_best_objective")
+        best = min(v for v in (j, ref, k.get(f"plan.reference.{prob}.best_any_objective"),
+                               k.get(f"plan.{prob}.direct_objective")) if v is not None)
+        path = k.get(f"plan.{prob}.pto_newton_path_m")
+        met = t <= t_max and j <= 1.1 * best and (prob != "physical" or (path or 0) >= 12)
+        add(f"{prob} plan, default pto/newton", f"{t:.2f} s, J {j:.4g} ({j / best:.3f}x best), path "
+            f"{fmt(path, 3)} m", f"<= {t_max:g} s, J <= 1.1x best" + (", path >= 12 m" if prob ==
+            "physical" else ""), met, "" if ref is not None else "no direct multi-start in this run")
+    jd, jn = k.get("plan.physical.direct_objective"), k.get("plan.physical.pto_newton_objective")
+    if jd is not None and jn is not None:
+        bd, sd = k.get("plan.physical.direct_build_s") or 0.0, k.get("plan.physical.direct_s") or 0.0
+        add("physical: direct (lifted) build, solve, J vs default", f"{bd:.2f} s, {sd:.1f} s, "
+            f"{jd / jn:.3f}x", "<= 10 s, <= 120 s, <= 1x", bd <= 10 and sd <= 120 and jd <= jn)
+    fp = k.get("plan.full.physical_T1200.solve_s")
+    if fp is not None:
+        rss = k.get("plan.full.physical_T1200.peak_rss_mb")
+        add("20-minute physical plan (N = 2400)", f"{fp:.1f} s, {fmt(rss, 3)} MB", "<= 20 s, < 1 GB",
+            fp <= 20 and (rss or 0) < 1024)
+    for prob, lim in (("paper", 0.10), ("physical", 0.25)):
+        jr, jn = k.get(f"plan.{prob}.pto_riccati_objective"), k.get(f"plan.{prob}.pto_newton_objective")
+        if jr is not None and jn is not None:
+            add(f"{prob}: riccati within {100 * lim:.0f}% of newton", f"{jr / jn:.3f}x",
+                f"<= {1 + lim:.2f}x", jr <= (1 + lim) * jn)
     return out
 
 
@@ -244,19 +324,19 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
                   f"{' (fishexp/ modified)' if mc.get('fishexp_dirty') else ''}  casadi "
                   f"{mc.get('casadi_version')}  do-mpc {mc.get('do_mpc_version')}  load "
                   f"{mc.get('load_average_start')}")
-    for prob in ("paper", "physical"):
+    for prob in PROBLEMS:
         pr = res.get("plan", {}).get(prob)
         if not isinstance(pr, dict) or "methods" not in pr:
             continue
         t = Table(title=f"Planner: {prob} (N = {pr['N']}, K = {pr['K']}), "
                         f"best J = {fmt(pr['best_objective'])}")
-        for c in ("method", "reps", "build s", "solve s", "iters", "ms/iter", "live ms/it", "J", "E",
-                  "t to 1% s", "note"):
+        for c in ("method", "reps", "build s", "solve s", "cpu s", "iters", "ms/iter", "live ms/it", "J",
+                  "E", "path m", "t to 1% s", "note"):
             t.add_column(c, justify="right" if c not in ("method", "note") else "left")
         for meth, m in pr["methods"].items():
             s = m.get("summary")
             if not s:
-                t.add_row(meth, "-", "-", "-", "-", "-", "-", "-", "-", "-", m.get("skipped", "")[:60])
+                t.add_row(meth, *["-"] * 12, m.get("skipped", "")[:60])
                 continue
             note = []
             if s["capped_at"]:
@@ -268,9 +348,11 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
             if not s["reached_1pct"]:
                 note.append("never within 1%")
             t.add_row(meth, str(s["reps"]), fmt(s["build_s"], 3), fmt(s["solve_s"], 4),
+                      fmt(s.get("cpu_s"), 3),
                       fmt(s["iterations"]), fmt(s["ms_per_iteration"], 3),
                       ms(s["iteration_time_median_s"], 1), fmt(s["objective"], 5),
-                      fmt(s["E"], 4), fmt(s["time_to_1pct_s"], 3), ", ".join(note))
+                      fmt(s["E"], 4), fmt(s.get("path_m"), 3), fmt(s["time_to_1pct_s"], 3),
+                      ", ".join(note))
         console.print(t)
     db = res.get("plan", {}).get("direct_build")
     if db:
@@ -292,6 +374,30 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
                       fmt(g["slope_vs_N"][str(K)], 3))
         t.add_row("slope vs K", *[fmt(g["slope_vs_K"][str(n)], 3) for n in g["samples"]], "")
         console.print(t)
+        gp = g.get("physical")
+        if gp:
+            t = Table(title="Cost growth: pto/newton ms per live iteration, physical problem, K = 20, "
+                            f"dt = 0.5 (median over <= {gp['max_iterations']} iterations)")
+            for c in ("N", *[str(r["N"]) for r in gp["rows"]], "slope"):
+                t.add_column(c, justify="right")
+            t.add_row("ms/it", *[ms(r["iteration_s"]) for r in gp["rows"]], fmt(gp["slope_vs_N"], 3))
+            console.print(t)
+        for fp in g.get("full_plans", []):
+            console.print(f"full default plan {fp['spec']} {' '.join(fp['overrides'])}: solve "
+                          f"{fmt(fp.get('solve_time_s'), 3)} s (process {fmt(fp['wall_s'], 3)} s wall, "
+                          f"{fmt(fp.get('cpu_s'), 3)} s CPU), peak RSS "
+                          f"{fmt(fp.get('peak_rss_mb'), 4)} MB, J {fmt(fp.get('objective'), 4)}, path "
+                          f"{fmt(fp.get('path_length_m'), 3)} m, guess {fp.get('initial_guess')}")
+    for name, ref in res.get("reference", {}).items():
+        per = ", ".join(f"{r['guess']} {fmt(r.get('objective'), 4)} ({fmt(r.get('solve_s'), 3)} s)"
+                        for r in ref["records"])
+        console.print(f"reference {name}: direct (lifted IPOPT) multi-start, {ref['starts']} starts, best J "
+                      f"{fmt(ref['best_objective'], 5)} from {ref.get('best_guess')}; per start: {per}")
+        pol = ref.get("polish")
+        if pol:
+            console.print(f"reference {name}: IPOPT from the default plan (J "
+                          f"{fmt(pol['pto_objective'], 5)}): J {fmt(pol['objective'], 5)} "
+                          f"({fmt(pol['solve_s'], 3)} s)")
     nm, d = res.get("nmpc"), res.get("dompc")
     if nm or d:
         t = Table(title="NMPC: physical preset, Tp = 15 x 1 s, figure-eight reference, "
@@ -358,14 +464,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, help="JSON output (default results/bench-<stamp>.json)")
     ap.add_argument("--quick", action="store_true", help="fewer repetitions and smaller sizes (~3 min)")
-    ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma list of {', '.join(SECTIONS)}")
+    ap.add_argument("--only", default=",".join(DEFAULT_SECTIONS),
+                    help=f"comma list of {', '.join(SECTIONS)} (default: all but reference)")
     ap.add_argument("--nmpc-configs", default=None,
                     help="comma list of ipopt,ipopt_jit,fatrop,fatrop_jit,rti,rti_jit (default all)")
     ap.add_argument("--cache-dir", type=Path, default=None,
                     help="JIT cache to reuse (default: a fresh temporary one, so compile time is measured)")
     ap.add_argument("--direct-physical", type=int, default=0, metavar="MAX_ITER",
-                    help="also run direct on the physical problem, capped at MAX_ITER iterations "
-                         "(its NLP build alone takes many minutes)")
+                    help="cap direct on the physical problem at MAX_ITER IPOPT iterations")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile setting, e.g. --set nmpc_reps=1 (JSON value)")
     args = ap.parse_args(argv)
@@ -412,6 +518,8 @@ def main(argv: list[str] | None = None) -> int:
             res["pipeline"] = run_pipeline(prof)
         elif sec == "sweep":
             res["sweep"] = run_sweep_bench(prof)
+        elif sec == "reference":
+            res["reference"] = run_reference(prof)
         res["section_wall_s"][sec] = time.perf_counter() - t0
         _write(out, res)  # partial results survive a crash in a later section
     res["total_wall_s"] = time.perf_counter() - t_all

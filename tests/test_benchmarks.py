@@ -27,6 +27,7 @@ def test_harness_smallest(bench_run, tmp_path):
     settings = {
         "plan_reps": {"paper": {"pto_newton_1start": 1, "pto_riccati": 1}, "physical": {}},
         "growth_K": [5], "growth_N": [25, 50], "growth_iters": 2,
+        "growth_physical_N": [50, 100], "growth_physical_iters": 2,
         "nmpc_duration": 4.0, "nmpc_warmup": 2.0, "nmpc_reps": 1,
     }
     argv = ["--quick", "--out", str(out), "--only", "growth,nmpc", "--nmpc-configs", "rti",
@@ -44,6 +45,9 @@ def test_harness_smallest(bench_run, tmp_path):
     assert [c["N"] for c in g["grid"]] == [25, 50]
     assert all(c["iterations"] == 2 and c["iteration_s"] > 0 for c in g["grid"])
     assert g["slope_vs_N"]["5"] is not None
+    gp = g["physical"]
+    assert [r["N"] for r in gp["rows"]] == [50, 100] and all(r["iteration_s"] > 0 for r in gp["rows"])
+    assert k["plan.growth.physical_slope_vs_N"] == gp["slope_vs_N"] is not None
 
 
 def test_helpers(bench_run):
