@@ -255,9 +255,10 @@ def bench_growth_physical(samples: list[int], max_iterations: int, log: Any = pr
     for N in samples:
         pr = problem_for(spec, [f"plan.horizon={round(N * 0.5, 10)!r}"])
         r = timed_solve(pr, "pto", "newton1", max_iterations)
+        its = r.get("iterations") or 0
         rows.append({"N": N, "iteration_s": r.get("iteration_time_median_s"),
-                     "iterations": r.get("iterations"), "objective": r.get("objective"),
-                     "error": r.get("error")})
+                     "cpu_s_per_iteration": r["cpu_s"] / its if its else None,
+                     "iterations": its, "objective": r.get("objective"), "error": r.get("error")})
         log(f"  growth physical N={N:5d}  {1e3 * (rows[-1]['iteration_s'] or math.nan):8.2f} ms/it")
     return {"samples": samples, "rows": rows, "max_iterations": max_iterations,
             "slope_vs_N": loglog_slope([r["N"] for r in rows], [r["iteration_s"] for r in rows])}

@@ -381,6 +381,7 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
             for c in ("N", *[str(r["N"]) for r in gp["rows"]], "slope"):
                 t.add_column(c, justify="right")
             t.add_row("ms/it", *[ms(r["iteration_s"]) for r in gp["rows"]], fmt(gp["slope_vs_N"], 3))
+            t.add_row("CPU ms/it (whole call)", *[ms(r.get("cpu_s_per_iteration")) for r in gp["rows"]], "")
             console.print(t)
         for fp in g.get("full_plans", []):
             console.print(f"full default plan {fp['spec']} {' '.join(fp['overrides'])}: solve "

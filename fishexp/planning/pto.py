@@ -295,8 +295,11 @@ def search_start(
     problem: PlanProblem, options: PtoOptions
 ) -> tuple[np.ndarray, np.ndarray, search.SearchReport]:
     """The global search's winner ``(z, w)`` (not polished) and its report (e.g. a start for
-    ``direct``)."""
-    return search.global_search(problem, options, _Context, _Run)
+    ``direct``): with one BLAS thread, as inside :func:`solve_pto`, so it is the same winner."""
+    from fishexp.planning.blas import single_thread
+
+    with single_thread():
+        return search.global_search(problem, options, _Context, _Run)
 
 
 def _polish(

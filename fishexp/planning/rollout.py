@@ -75,10 +75,10 @@ def calibrate(sim: _Sim, thrust: float) -> tuple[float, float]:
     """``(omega_max, speed)``: signed yaw rate at full positive turn input (steady part of a hold)
     and the cruise speed at zero turn, both at ``thrust``, from the problem's initial state."""
     pr = sim.problem
-    key = (pr.model, pr.inputs, pr.dt, pr.substeps, pr.box, round(thrust, 12), tuple(pr.z0))
+    n = max(int(min(pr.n_intervals, 80)), 8)
+    key = (pr.model, pr.inputs, pr.dt, pr.substeps, pr.box, round(thrust, 12), tuple(pr.z0), n, sim.jit)
     if key in _CAL_CACHE:
         return _CAL_CACHE[key]
-    n = max(int(min(pr.n_intervals, 80)), 8)
     out = []
     for frac in (1.0, 0.0):
         z = pr.z0.copy()
