@@ -23,6 +23,7 @@ import numpy as np
 from fishexp import interrupts
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
+from fishexp.planning.ipopt import ipopt_history
 from fishexp.planning.ipopt import iterate_recorder as _iterate_recorder
 from fishexp.planning.options import DirectOptions
 from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
@@ -141,31 +142,8 @@ def solve_direct(
     z = xs[: 8 * (n + 1)].reshape(n + 1, 8)
     w = xs[8 * (n + 1):].reshape(n, 2)
     parts = objective_parts(problem, z, w)
-    init = objective_parts(problem, z_init, w_init)
-    history: list[dict[str, float]] = [{
-        "iteration": 0, "objective": init.objective, "ergodic_metric": init.ergodic_metric,
-        "control_effort": init.control_effort, "step": 0.0, "dir_derivative": float("nan"),
-    }]
-    its = stats.get("iterations", {})
-    objs, steps = its.get("obj", []), its.get("alpha_pr", [])
-    iterates = recorder.iterates
+    history = ipopt_history(problem, stats, recorder.iterates, z_init, w_init, parts)
     recorder.iterates = []
-    for i in range(1, len(objs)):
-        E = effort = float("nan")
-        if i < len(iterates) and len(objs) == len(iterates):
-            zi = iterates[i][: 8 * (n + 1)].reshape(n + 1, 8)
-            wi = iterates[i][8 * (n + 1):].reshape(n, 2)
-            E = float(problem.basis.metric(zi[:, 3], zi[:, 4], problem.phi, problem.dt))
-            effort = 0.5 * problem.dt * float(
-                np.einsum("ij,jk,ik->", wi, problem.control_weight, wi))
-        history.append({
-            "iteration": i, "objective": float(objs[i]), "ergodic_metric": E,
-            "control_effort": effort, "step": float(steps[i]),
-            "dir_derivative": float("nan"),
-        })
-    if len(history) > 1:
-        history[-1].update(objective=parts.objective, ergodic_metric=parts.ergodic_metric,
-                           control_effort=parts.control_effort)
     if callback is not None:
         for h in history:
             callback(h)

@@ -43,13 +43,11 @@ _STEP_CACHE: dict[tuple[str, bool], Any] = {}
 _MAP_CACHE: dict[tuple[str, int, bool], BufferedFunction] = {}
 
 
-def _factor_step(jit: bool) -> tuple[Any, float]:
+def _factor_function() -> Any:
     """One backward Riccati step with stage weights and a cross term,
     ``(P, A, B, Q, R, S) -> (P_prev, Kf, Quu^{-1})`` for the stage cost
     ``1/2 [x; u]^T [[Q, S^T], [S, R]] [x; u]``: ``Quu = R + B^T P B``, ``Qux = S + B^T P A``,
-    ``Kf = -Quu^{-1} Qux``, ``P_prev = Q + A^T P A + Qux^T Kf``; and the compile seconds."""
-    if ("factor", jit) in _STEP_CACHE:
-        return _STEP_CACHE[("factor", jit)], 0.0
+    ``Kf = -Quu^{-1} Qux``, ``P_prev = Q + A^T P A + Qux^T Kf`` (``S = 0`` here)."""
     import casadi as ca
 
     P, A, Q = ca.SX.sym("P", 8, 8), ca.SX.sym("A", 8, 8), ca.SX.sym("Q", 8, 8)
@@ -63,36 +61,36 @@ def _factor_step(jit: bool) -> tuple[Any, float]:
     Kf = -ca.mtimes(Sinv, Qux)
     Pn = Q + ca.mtimes(A.T, ca.mtimes(P, A)) + ca.mtimes(Qux.T, Kf)
     Pn = 0.5 * (Pn + Pn.T)
-    f = ca.Function("lq_factor_step_s", [P, A, B, Q, R, S], [Pn, Kf, Sinv],
-                    ["P", "A", "B", "Q", "R", "S"], ["Pn", "Kf", "Sinv"])
-    seconds = 0.0
-    if jit:
-        compiled, seconds = _compiled(("lq_factor_step_s", 1), [f])
-        f = compiled[0] if compiled is not None else f
-    _STEP_CACHE[("factor", jit)] = f
-    return f, seconds
+    return ca.Function("lq_factor_step_s", [P, A, B, Q, R, S], [Pn, Kf, Sinv],
+                       ["P", "A", "B", "Q", "R", "S"], ["Pn", "Kf", "Sinv"])
 
 
-def _forward_step(jit: bool) -> tuple[Any, float]:
-    """``(x, A, b) -> A x + b`` (8 states) and the compile seconds."""
-    if ("forward", jit) in _STEP_CACHE:
-        return _STEP_CACHE[("forward", jit)], 0.0
+def _forward_function() -> Any:
+    """``(x, A, b) -> A x + b`` (8 states)."""
     import casadi as ca
 
     x, A, b = ca.SX.sym("x", 8), ca.SX.sym("A", 8, 8), ca.SX.sym("b", 8)
-    f = ca.Function("lq_forward_step", [x, A, b], [ca.mtimes(A, x) + b], ["x", "A", "b"], ["xn"])
+    return ca.Function("lq_forward_step", [x, A, b], [ca.mtimes(A, x) + b], ["x", "A", "b"], ["xn"])
+
+
+def _step(kind: str, jit: bool) -> tuple[Any, float]:
+    """The one-step function ``kind`` (``"factor"`` or ``"forward"``), compiled with ``jit``
+    (disk-cached; the VM when compiling fails), and the seconds spent compiling now."""
+    if (kind, jit) in _STEP_CACHE:
+        return _STEP_CACHE[(kind, jit)], 0.0
+    f = _factor_function() if kind == "factor" else _forward_function()
     seconds = 0.0
     if jit:
-        compiled, seconds = _compiled(("lq_forward_step", 1), [f])
+        compiled, seconds = _compiled((f.name(), 1), [f])
         f = compiled[0] if compiled is not None else f
-    _STEP_CACHE[("forward", jit)] = f
+    _STEP_CACHE[(kind, jit)] = f
     return f, seconds
 
 
 def _mapped(kind: str, n: int, jit: bool) -> BufferedFunction:
     key = (kind, n, jit)
     if key not in _MAP_CACHE:
-        step, _ = _factor_step(jit) if kind == "factor" else _forward_step(jit)
+        step, _ = _step(kind, jit)
         _MAP_CACHE[key] = BufferedFunction(step.mapaccum(f"lq_{kind}", n))
     return _MAP_CACHE[key]
 
@@ -100,7 +98,7 @@ def _mapped(kind: str, n: int, jit: bool) -> BufferedFunction:
 def prepare(n: int, jit: bool) -> float:
     """Build (and with ``jit`` compile, disk-cached) the functions of a horizon of ``n``
     intervals; the seconds spent compiling now (0 when cached)."""
-    seconds = _factor_step(jit)[1] + _forward_step(jit)[1]
+    seconds = _step("factor", jit)[1] + _step("forward", jit)[1]
     _mapped("factor", n, jit)
     _mapped("forward", n, jit)
     return seconds
