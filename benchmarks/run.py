@@ -288,14 +288,21 @@ def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
         j, t = k.get(f"plan.{prob}.pto_newton_objective"), k.get(f"plan.{prob}.pto_newton_s")
         if j is None or t is None:
             continue
+        # Issue 11: physical against the direct multi-start's best, mixture against the best any
+        # method found (here: the multi-start, IPOPT from the default plan, direct in the plan section).
         ref = k.get(f"plan.reference.{prob}.direct_multistart_best_objective")
-        best = min(v for v in (j, ref, k.get(f"plan.reference.{prob}.best_any_objective"),
-                               k.get(f"plan.{prob}.direct_objective")) if v is not None)
+        cands = (j, ref) if prob == "physical" else (
+            j, ref, k.get(f"plan.reference.{prob}.best_any_objective"),
+            k.get(f"plan.{prob}.direct_objective"))
+        best = min(v for v in cands if v is not None)
         path = k.get(f"plan.{prob}.pto_newton_path_m")
         met = t <= t_max and j <= 1.1 * best and (prob != "physical" or (path or 0) >= 12)
+        any_best = k.get(f"plan.reference.{prob}.best_any_objective")
+        note = "no direct multi-start in this run" if ref is None else (
+            f"best any method: {any_best:.4g} ({j / any_best:.3f}x)" if any_best is not None else "")
         add(f"{prob} plan, default pto/newton", f"{t:.2f} s, J {j:.4g} ({j / best:.3f}x best), path "
-            f"{fmt(path, 3)} m", f"<= {t_max:g} s, J <= 1.1x best" + (", path >= 12 m" if prob ==
-            "physical" else ""), met, "" if ref is not None else "no direct multi-start in this run")
+            f"{fmt(path, 3)} m", f"<= {t_max:g} s, J <= 1.1x best " + (
+                "direct multi-start, path >= 12 m" if prob == "physical" else "of any method"), met, note)
     jd, jn = k.get("plan.physical.direct_objective"), k.get("plan.physical.pto_newton_objective")
     if jd is not None and jn is not None:
         bd, sd = k.get("plan.physical.direct_build_s") or 0.0, k.get("plan.physical.direct_s") or 0.0
