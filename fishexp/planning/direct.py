@@ -25,6 +25,8 @@ from fishexp import interrupts
 from fishexp.model import alpha_to_u
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
+from fishexp.planning.ipopt import ipopt_history
+from fishexp.planning.ipopt import iterate_recorder as _iterate_recorder
 from fishexp.planning.options import DirectOptions
 from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
 from fishexp.planning.solution import PlanSolution
@@ -37,47 +39,6 @@ def _trapezoid(n_samples: int) -> np.ndarray:
     from fishexp.ergodic import trapezoid_weights
 
     return np.asarray(trapezoid_weights(n_samples, 1.0), dtype=float)
-
-
-def _iterate_recorder(nx: int, ng: int, npar: int) -> Any:
-    """An IPOPT ``iteration_callback`` storing every primal iterate (``.iterates``)."""
-    import casadi as ca
-
-    class _Recorder(ca.Callback):
-        def __init__(self) -> None:
-            ca.Callback.__init__(self)
-            self.iterates: list[np.ndarray] = []
-            self.construct("plan_direct_iterates", {})
-
-        def get_n_in(self) -> int:
-            return ca.nlpsol_n_out()
-
-        def get_n_out(self) -> int:
-            return 1
-
-        def get_name_in(self, i: int) -> str:
-            return ca.nlpsol_out(i)
-
-        def get_name_out(self, i: int) -> str:
-            return "ret"
-
-        def get_sparsity_in(self, i: int) -> Any:
-            n = ca.nlpsol_out(i)
-            if n in ("f",):
-                return ca.Sparsity.dense(1, 1)
-            if n in ("x", "lam_x"):
-                return ca.Sparsity.dense(nx, 1)
-            if n in ("g", "lam_g"):
-                return ca.Sparsity.dense(ng, 1)
-            if n == "lam_p":
-                return ca.Sparsity.dense(npar, 1)
-            return ca.Sparsity(0, 0)
-
-        def eval(self, arg: Any) -> list[Any]:
-            self.iterates.append(np.asarray(arg[0]).ravel().copy())
-            return [0]
-
-    return _Recorder()
 
 
 def _build(problem: PlanProblem, max_iter: int, tol: float) -> Any:
@@ -192,31 +153,8 @@ def solve_direct(
     z = xs[: 8 * (n + 1)].reshape(n + 1, 8)
     w = xs[8 * (n + 1):].reshape(n, 2)
     parts = objective_parts(problem, z, w)
-    init = objective_parts(problem, z_init, w_init)
-    history: list[dict[str, float]] = [{
-        "iteration": 0, "objective": init.objective, "ergodic_metric": init.ergodic_metric,
-        "control_effort": init.control_effort, "step": 0.0, "dir_derivative": float("nan"),
-    }]
-    its = stats.get("iterations", {})
-    objs, steps = its.get("obj", []), its.get("alpha_pr", [])
-    iterates = recorder.iterates
+    history = ipopt_history(problem, stats, recorder.iterates, z_init, w_init, parts)
     recorder.iterates = []
-    for i in range(1, len(objs)):
-        E = effort = float("nan")
-        if i < len(iterates) and len(objs) == len(iterates):
-            zi = iterates[i][: 8 * (n + 1)].reshape(n + 1, 8)
-            wi = iterates[i][8 * (n + 1):].reshape(n, 2)
-            E = float(problem.basis.metric(zi[:, 3], zi[:, 4], problem.phi, problem.dt))
-            effort = 0.5 * problem.dt * float(
-                np.einsum("ij,jk,ik->", wi, problem.control_weight, wi))
-        history.append({
-            "iteration": i, "objective": float(objs[i]), "ergodic_metric": E,
-            "control_effort": effort, "step": float(steps[i]),
-            "dir_derivative": float("nan"),
-        })
-    if len(history) > 1:
-        history[-1].update(objective=parts.objective, ergodic_metric=parts.ergodic_metric,
-                           control_effort=parts.control_effort)
     if callback is not None:
         for h in history:
             callback(h)
