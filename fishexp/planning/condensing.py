@@ -63,10 +63,13 @@ def newton_system(
     ``H`` = ergodic Hessian on (X, Y) with its per-sample 2x2 second-derivative blocks clipped
     positive semi-definite (the Gauss-Newton part ``gn^T gn`` is kept exactly: clipping the
     eigenvalues of the whole Hessian would remove curvature in the gradient's own directions and
-    overshoot) + diagonal barrier Hessian; ``Hw`` = ``dt R`` blocks + diagonal rate-barrier
-    Hessian. ``(gn S)^T (gn S)`` is only ``(K+1)^2`` rows deep, so no ``2(N+1)``-square Hessian
-    is formed on the ``rows`` and ``sweep`` routes. ``lm_z`` (8) and ``lm_w`` (2) are optional
-    Levenberg-Marquardt diagonal weights added at every sample (a trust region).
+    overshoot) + diagonal barrier Hessian (and, with the u box on ``u(alpha)``, that barrier's
+    ``p1, p2`` coupling ``Derivatives.hz_cross``: without it the Newton model of the paper
+    problem is wrong wherever the box is active, 94 iterations instead of 47); ``Hw`` = ``dt R``
+    blocks + diagonal rate-barrier Hessian. ``(gn S)^T (gn S)`` is only ``(K+1)^2`` rows deep, so
+    no ``2(N+1)``-square Hessian is formed on the ``rows`` and ``sweep`` routes. ``lm_z`` (8) and
+    ``lm_w`` (2) are optional Levenberg-Marquardt diagonal weights added at every sample (a trust
+    region).
     """
     if d.hess_gn is None or d.hess_blocks is None:
         raise ValueError("newton_system needs the ergodic Hessian factors")
@@ -88,6 +91,10 @@ def newton_system(
     ix, iy = cols.index(3), cols.index(4)
     Q[:, [ix, ix, iy, iy], [ix, iy, ix, iy]] = d.hess_blocks.reshape(n + 1, 4)
     Q[:, np.arange(k), np.arange(k)] += hz[:, cols]
+    if d.hz_cross is not None and np.any(d.hz_cross):  # the u barrier's coupling of p1, p2
+        i6, i7 = cols.index(6), cols.index(7)
+        Q[:, i6, i7] += d.hz_cross
+        Q[:, i7, i6] += d.hz_cross
     Hw = np.zeros((n, 2, 2))
     Hw[:] = Rd
     Hw[:, 0, 0] += d.hw_diag[:, 0]
@@ -105,9 +112,9 @@ def newton_system(
         M = _condense_sweep(A - B @ K, B, K, S, Q8, Hws, d.hess_gn)
     else:
         CT = (np.swapaxes(np.linalg.cholesky(Hws), 1, 2) @ T).reshape(m, m)
-        if chosen == "hessian":
+        if chosen == "hessian" and not (d.hz_cross is not None and np.any(d.hz_cross)):
             M = _condense_hessian(S, Sxy, Q, cols, hz, CT, d.hess_gn)
-        elif chosen == "rows":
+        elif chosen in ("rows", "hessian"):  # hessian with coupled barrier blocks: rows
             lam, V = np.linalg.eigh(Q)
             Fq = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # Q = Fq Fq^T (blocks PSD-clipped)
             FS = (np.swapaxes(Fq, 1, 2) @ S[:, cols, :]).reshape(k * (n + 1), m)

@@ -71,14 +71,13 @@ def metric(
         # Jacobian of u(alpha) (the box |u2| <= 6e-4 is a thin curved set in alpha: a move that
         # is small in alpha widths crosses it many times over), and use the barrier's full
         # Gauss-Newton block J^T diag(h) J instead of its diagonal.
-        u, J = u_and_jacobian(z[:, 6], z[:, 7])
+        _, J = u_and_jacobian(z[:, 6], z[:, 7])
         b = problem.bounds
-        if b.u_lo is None or b.u_hi is None or b.u_width is None:
+        if b.u_width is None:
             raise ValueError("a problem with a u box has its barrier edges")
-        active = (u < b.u_lo) | (u > b.u_hi)
-        h = problem.barrier_weight * 2.0 * active / b.u_width**2
-        Q[:, 6:8, 6:8] += np.einsum("iak,ia,ial->ikl", J, h, J) - np.einsum(
-            "iak,ia,iak->ik", J, h, J)[:, :, None] * np.eye(2)
+        if d.hz_cross is not None:
+            Q[:, 6, 7] += d.hz_cross
+            Q[:, 7, 6] += d.hz_cross
         uw = options.u_weight if options.u_weight is not None else wi
         Q[:, 6:8, 6:8] += uw * scale * lmin2 * np.einsum("iak,a,ial->ikl", J, b.u_width**-2.0, J)
     R = np.empty((n, 2, 2))

@@ -174,16 +174,18 @@ def _relu_sq(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, width: np.ndarray):
     return float(np.sum(v * v)), 2.0 * v / width, 2.0 * active / width**2
 
 
-def _u_barrier(z: np.ndarray, b: Bounds) -> tuple[float, np.ndarray, np.ndarray]:
-    """Barrier of the u box on ``u(alpha)`` (``PlanProblem.u_box``): value, its gradient and its
-    Gauss-Newton diagonal Hessian on ``z[:, 6:8]``."""
+def _u_barrier(z: np.ndarray, b: Bounds) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Barrier of the u box on ``u(alpha)`` (``PlanProblem.u_box``): value, its gradient, the
+    diagonal of its Gauss-Newton Hessian ``J^T diag(h) J`` on ``z[:, 6:8]`` and that block's
+    off-diagonal entry (``(N+1,)``)."""
     if b.u_lo is None or b.u_hi is None or b.u_width is None:
         raise ValueError("the problem has no u box")
     u, J = u_and_jacobian(z[:, 6], z[:, 7])
     val, gu, hu = _relu_sq(u, b.u_lo, b.u_hi, b.u_width)
     g = np.einsum("ijk,ij->ik", J, gu)
     h = np.einsum("ijk,ij->ik", J * J, hu)  # diagonal of J^T diag(hu) J
-    return val, g, h
+    cross = np.einsum("ij,ij->i", J[:, :, 0] * J[:, :, 1], hu)
+    return val, g, h, cross
 
 
 @dataclass
@@ -227,6 +229,7 @@ class Derivatives:
     hess_blocks: np.ndarray | None
     hz_diag: np.ndarray
     hw_diag: np.ndarray
+    hz_cross: np.ndarray | None = None  # (N+1,): the u barrier's (p1, p2) entry, off the diagonal
 
 
 def derivatives(
@@ -251,15 +254,17 @@ def derivatives(
     gw = dt * w @ R.T + mu * gbw
     hz = np.zeros_like(z)
     hz[:, b.z_index] = mu * hbz
+    cross = None
     if b.u_lo is not None:
-        bu, gbu, hbu = _u_barrier(z, b)
+        bu, gbu, hbu, cbu = _u_barrier(z, b)
         bw += bu
         gz[:, 6:8] += mu * gbu
         hz[:, 6:8] += mu * hbu
+        cross = mu * cbu
     effort = 0.5 * dt * float(np.einsum("ij,jk,ik->", w, R, w))
     barrier = mu * (bz + bw)
     parts = ObjectiveParts(q * float(E) + effort + barrier, float(E), effort, barrier)
-    return Derivatives(parts, gz, gw, gn, blocks, hz, mu * hbw)
+    return Derivatives(parts, gz, gw, gn, blocks, hz, mu * hbw, cross)
 
 
 def check_finite(name: str, *arrays: np.ndarray) -> None:

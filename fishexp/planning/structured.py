@@ -154,7 +154,8 @@ def stage_weights(
     """``Q_i`` (``(N+1, 8, 8)``: ergodic 2x2 blocks on (X, Y), clipped PSD with ``clip``, +
     diagonal barrier/LM) and ``R_i`` (``(N, 2, 2)``: ``dt R`` + rate barrier + LM), as the dense
     routes build them."""
-    assert d.hess_blocks is not None
+    if d.hess_blocks is None:
+        raise ValueError("the structured direction needs the ergodic Hessian blocks")
     n1 = d.gz.shape[0]
     Q = np.zeros((n1, 8, 8))
     blk = 0.5 * (d.hess_blocks + np.swapaxes(d.hess_blocks, 1, 2))
@@ -167,6 +168,9 @@ def stage_weights(
     if lm_z is not None:
         hz += lm_z
     Q[:, np.arange(8), np.arange(8)] += hz
+    if d.hz_cross is not None:  # the u barrier's coupling of p1, p2 (its full Gauss-Newton block)
+        Q[:, 6, 7] += d.hz_cross
+        Q[:, 7, 6] += d.hz_cross
     R = np.empty((n1 - 1, 2, 2))
     R[:] = 0.5 * (Rd + Rd.T)
     R[:, 0, 0] += d.hw_diag[:, 0]

@@ -54,6 +54,10 @@ def _dense_reference(p, A, B, K, d, lm_z, lm_w):
         H[np.ix_(xy[2 * i : 2 * i + 2], xy[2 * i : 2 * i + 2])] += (V * np.maximum(lam, 0)) @ V.T
     hz[:, 3:5] = 0.0
     H[np.diag_indices_from(H)] += hz.ravel()
+    if d.hz_cross is not None:  # the u barrier's (p1, p2) coupling
+        for i in range(n + 1):
+            H[8 * i + 6, 8 * i + 7] += d.hz_cross[i]
+            H[8 * i + 7, 8 * i + 6] += d.hz_cross[i]
     Hw = np.zeros((m, m))
     for i in range(n):
         Hw[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = p.dt * p.control_weight + np.diag(d.hw_diag[i] + lm_w)
@@ -61,9 +65,14 @@ def _dense_reference(p, A, B, K, d, lm_z, lm_w):
     return Sm.T @ H @ Sm + Tm.T @ Hw @ Tm, Sm.T @ d.gz.ravel() + Tm.T @ d.gw.ravel(), Sm, Tm
 
 
-@pytest.mark.parametrize("n_horizon", [1.0, 2.5])
-def test_every_route_matches_the_dense_reference(n_horizon: float) -> None:
+@pytest.mark.parametrize(("n_horizon", "coupled"), [(1.0, False), (2.5, False), (2.5, True)])
+def test_every_route_matches_the_dense_reference(n_horizon: float, coupled: bool) -> None:
     p, A, B, K, d = _system(n_horizon)
+    if coupled:  # an active u box on u(alpha): its Gauss-Newton block couples p1 and p2
+        rng = np.random.default_rng(3)
+        d.hz_diag[::2, 6:8] += 4.0
+        d.hz_cross = np.where(np.arange(p.n_intervals + 1) % 2 == 0,
+                              rng.uniform(-1.5, 1.5, p.n_intervals + 1), 0.0)
     lm_z = np.zeros(8)
     lm_z[6:8] = 1e-3
     lm_w = np.full(2, 1e-3)
