@@ -156,7 +156,8 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
 
     p = spec.plan
     if p.method == "direct":
-        return DirectOptions(max_iterations=p.max_iterations, tolerance=p.tolerance, jit=p.jit)
+        return DirectOptions(max_iterations=p.max_iterations, tolerance=p.tolerance, jit=p.jit,
+                             starts=p.starts)
     return PtoOptions(descent=p.descent, max_iterations=p.max_iterations, tolerance=p.tolerance,
                       starts=p.starts, jit=p.jit)
 

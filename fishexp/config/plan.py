@@ -50,7 +50,8 @@ class PlanSpec(Spec):
     rate_margin: float = Field(
         0.0, ge=0, lt=0.5, description="fraction of the rate box width the plan leaves free on both sides")
     starts: int | None = Field(
-        None, ge=1, description="PTO multi-start: initial guesses tried (default: 8, fewer on long horizons)"
+        None, ge=1, description="multi-start (PTO, and direct on short horizons): initial guesses "
+        "tried (default: 8, fewer on long horizons)"
     )
     jit: bool = Field(True, description="compile the planner's step functions with gcc (cached on disk; "
                       "falls back to CasADi's VM when no compiler works)")

@@ -21,15 +21,16 @@ per-interval CasADi functions: CasADi's sparsity colouring cannot compress the d
 (every column meets every row; measured 1 s per Jacobian evaluation at N = 200). Built this way
 every piece is ``O(N (K+1)^2)`` to build and evaluate.
 
-Entry points: :func:`solve_lifted` (one IPOPT run from a given or default initial guess: PTO's
-lowest-J candidate, or on long horizons the winner of PTO's global search) and
-:func:`multi_start` (several initial guesses, the best feasible kept).
+Entry points: :func:`solve_lifted` (IPOPT from a given initial guess; by default on long horizons
+from the winner of PTO's global search, on short ones from each of PTO's multi-start candidates,
+the best kept) and :func:`multi_start` (several initial guesses, the best feasible kept).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -271,8 +272,7 @@ def _default_start(
     polishes), else PTO's lowest-J candidate; with the search's metrics and compile time."""
     from fishexp.planning import pto, search
 
-    pto_options = PtoOptions(descent="newton", max_iterations=options.max_iterations,
-                             tolerance=options.tolerance, starts=None, jit=options.jit)
+    pto_options = _pto_options(options)
     if options.initial_rates is None and search.use_search(problem, pto_options):
         zs, ws, report = pto.search_start(problem, pto_options)
         return zs, ws, report.metrics(), report.compile_time_s
@@ -286,9 +286,46 @@ def solve_lifted(
     callback: Callable[[dict[str, float]], None] | None = None,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PlanSolution:
-    """One IPOPT solve of the lifted NLP from ``initial = (z, w)`` (default: see
-    :func:`_default_start`). The plan is scored with the shared objective; ``info`` holds the
-    dynamics' largest gap (a plan counts as feasible below 1e-6) and IPOPT's status."""
+    """IPOPT on the lifted NLP from ``initial = (z, w)``; by default from :func:`_default_start`,
+    or on short horizons (no global search) from each of PTO's multi-start candidates, the best
+    dynamically feasible plan kept (``info['direct_starts']``: how many were tried).
+    The plan is scored with the shared objective; ``info`` holds the dynamics' largest gap (a
+    plan counts as feasible below 1e-6) and IPOPT's status."""
+    if initial is None and options.initial_rates is None:
+        from fishexp.planning import guesses, search
+
+        pto_options = _pto_options(options)
+        if not search.use_search(problem, pto_options):
+            hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps,
+                            problem.n_intervals, options.jit)
+            k = options.starts or pto_options.n_starts(problem.n_intervals)
+            found = guesses.starts(problem, None, hz, by_priority=k > 1, limit=k)[:k]
+            if len(found) > 1:
+                t0 = time.perf_counter()
+                best, _ = multi_start(problem, options,
+                                      [(str(i), z, w) for i, (z, w) in enumerate(found)])
+                best = replace(best, solve_time_s=time.perf_counter() - t0,
+                               info={**best.info, "direct_starts": len(found)})
+                if callback is not None:
+                    for h in best.history:
+                        callback(h)
+                return best
+    return _solve_one(problem, options, callback, initial)
+
+
+def _pto_options(options: DirectOptions) -> PtoOptions:
+    """PTO's options for the starts that direct borrows (its search, its candidate count)."""
+    return PtoOptions(descent="newton", max_iterations=options.max_iterations,
+                      tolerance=options.tolerance, starts=options.starts, jit=options.jit)
+
+
+def _solve_one(
+    problem: PlanProblem,
+    options: DirectOptions,
+    callback: Callable[[dict[str, float]], None] | None,
+    initial: tuple[np.ndarray, np.ndarray] | None,
+) -> PlanSolution:
+    """One IPOPT solve from ``initial`` (default: :func:`_default_start`)."""
     n = problem.n_intervals
     (solver, recorder), build_s = build(problem, options)
     hz, compile_s = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, n, options.jit)
@@ -358,7 +395,7 @@ def multi_start(
     records: list[dict[str, Any]] = []
     for name, z, w in guesses:
         try:
-            r = solve_lifted(problem, options, initial=(z, w))
+            r = _solve_one(problem, options, None, (z, w))
         except PlanningError as exc:
             records.append({"guess": name, "error": str(exc)})
             continue

@@ -74,3 +74,22 @@ def test_multi_start_keeps_the_best_feasible_plan() -> None:
     best, records = multi_start(p, opts, [(f"g{i}", z, w) for i, (z, w) in enumerate(found)])
     assert len(records) == 3 and all(r["max_gap"] < 1e-6 for r in records)
     assert best.objective == min(r["objective"] for r in records)
+
+
+def test_direct_on_a_short_horizon_keeps_the_best_of_ptos_starts() -> None:
+    """From PTO's lowest-J guess alone IPOPT can stop at a poor stationary point (paper.yaml:
+    J 0.245 against 0.0128 from other starts): on short horizons direct tries PTO's multi-start
+    candidates and keeps the best feasible plan."""
+    from fishexp.planning.dynamics import horizon
+    from fishexp.planning.guesses import starts
+
+    spec = fishexp.load_spec(EXPERIMENTS / "smoke.yaml", ["plan.method=direct", "plan.starts=4"])
+    p, opts = build.plan_problem(spec), build.plan_options(spec)
+    result = solve(p, opts)
+    hz, _ = horizon(p.model, p.inputs, p.dt, p.substeps, p.n_intervals, True)
+    found = starts(p, None, hz, by_priority=True, limit=4)[:4]
+    _, records = multi_start(p, opts, [(str(i), z, w) for i, (z, w) in enumerate(found)])
+    assert result.info["direct_starts"] == 4
+    assert result.objective == pytest.approx(min(r["objective"] for r in records), rel=1e-9)
+    single = solve(p, replace(opts, starts=1))
+    assert "direct_starts" not in single.info and result.objective <= single.objective
