@@ -122,22 +122,13 @@ def test_sigma_adapts_to_the_accepted_step() -> None:
 
 
 @pytest.mark.slow
-def test_scaled_riccati_within_10_percent_of_newton_on_the_paper_problem() -> None:
-    """Issue 10 item 4 on paper.yaml: riccati within 10 % of newton in at most 500 iterations."""
-    spec = fishexp.load_spec(EXPERIMENTS / "paper.yaml")
+@pytest.mark.parametrize(("spec_name", "ratio"), [("paper", 1.10), ("physical", 1.25)])
+def test_scaled_riccati_within_its_bound_of_newton(spec_name: str, ratio: float) -> None:
+    """Issue 10 item 4: riccati within 10 % of newton on paper.yaml and 25 % on physical.yaml
+    (N = 600, the global search included in the budget), in at most 500 iterations."""
+    spec = fishexp.load_spec(EXPERIMENTS / f"{spec_name}.yaml")
     p, newton_opts = build.plan_problem(spec), build.plan_options(spec)
     newton = solve(p, newton_opts)
     riccati = solve(p, replace(newton_opts, descent="riccati", max_iterations=500))
     assert riccati.iterations <= 500
-    assert riccati.objective <= 1.10 * newton.objective
-
-
-@pytest.mark.slow
-def test_scaled_riccati_within_25_percent_of_newton_on_the_physical_problem() -> None:
-    """Issue 10 item 4 on physical.yaml (N = 600, the global search included in the budget)."""
-    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml")
-    p, newton_opts = build.plan_problem(spec), build.plan_options(spec)
-    newton = solve(p, newton_opts)
-    riccati = solve(p, replace(newton_opts, descent="riccati", max_iterations=500))
-    assert riccati.iterations <= 500
-    assert riccati.objective <= 1.25 * newton.objective
+    assert riccati.objective <= ratio * newton.objective
