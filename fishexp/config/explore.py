@@ -75,8 +75,10 @@ class EstimateSpec(Spec):
     noise_std: float | None = Field(None, gt=0, description="noise of the GP; null: sensor.noise")
     fit: bool = Field(False, description="fit the hyperparameters (marginal likelihood) at each replan")
     grid: tuple[int, int] = Field((60, 20), description="estimate grid: points along X and Y")
-    max_readings: int = Field(400, ge=10, description="at most this many readings enter a fit: the "
-                              "oldest redundant ones are thinned out (along-track readings repeat)")
+    thin: float = Field(0.1, ge=0, description="readings are averaged in square bins of this side [m] "
+                        "before a fit (a bin of n readings counts with noise variance noise^2 / n); 0: off")
+    max_readings: int = Field(400, ge=10, description="at most this many (binned) readings enter a fit: "
+                              "the bins are doubled until they fit (along-track readings repeat)")
 
     @field_validator("grid")
     @classmethod
@@ -90,6 +92,18 @@ class TargetSpec(Spec):
     kind: Literal["ucb", "variance", "argmax"] = Field("ucb", description="the density the planner covers")
     beta: float = Field(2.0, ge=0, description="ucb: weight of the posterior std")
     floor: float = Field(0.05, ge=0, le=1, description="share of a uniform density mixed in")
+    variance_share: float = Field(
+        0.0, ge=0, le=1, description="share of the normalised posterior variance mixed in (coverage where "
+        "the map is unknown); the target is (1 - floor - variance_share) g + variance_share v + floor u")
+    samples: int = Field(256, ge=1, le=4096, description="argmax: joint posterior samples per target")
+    smooth: float = Field(0.1, ge=0, description="argmax: Gaussian blur of the sample histogram [m]")
+
+    @model_validator(mode="after")
+    def _shares(self) -> TargetSpec:
+        if self.floor + self.variance_share > 1.0 + 1e-12:
+            raise at_path("variance_share", f"floor + variance_share = {self.floor + self.variance_share:g} "
+                          "exceeds 1")
+        return self
 
 
 Strategy = Literal["ergodic", "lawnmower", "static", "greedy"]
@@ -104,6 +118,12 @@ class ExploreSpec(Spec):
     localize_radius: float = Field(0.2, gt=0, description="hotspot found within this distance [m]")
     row_spacing: float | None = Field(None, gt=0, description="lawnmower rows [m]; null: the narrowest "
                                       "that finishes within the duration, not below 2 localize_radius")
+    replan_iterations: int = Field(
+        20, ge=1, description="PTO iterations of each warm-started replan (real time: a fifth of the replan "
+        "period); the first, cold plan gets plan.max_iterations")
+    static_polish_iterations: int = Field(
+        10, ge=0, description="static: PTO iterations over the whole duration that polish the plan built "
+        "by receding horizon on the uniform density (0: none)")
 
     @model_validator(mode="after")
     def _periods(self) -> ExploreSpec:

@@ -5,7 +5,7 @@ and the closed loop against the plant in a :class:`Scenario`."""
 
 from __future__ import annotations
 
-from fishexp.tracking.closed_loop import ClosedLoopSolution, TrackingError, simulate_closed_loop
+from fishexp.tracking.closed_loop import ClosedLoop, ClosedLoopSolution, TrackingError, simulate_closed_loop
 from fishexp.tracking.controller import NMPC, StepResult
 from fishexp.tracking.estimation import EKF, EkfOptions
 from fishexp.tracking.metrics import SETTLE_THRESHOLD_M, track_metrics
@@ -20,6 +20,7 @@ __all__ = [
     "NMPC",
     "SETTLE_THRESHOLD_M",
     "SOLVERS",
+    "ClosedLoop",
     "ClosedLoopSolution",
     "ControlProblem",
     "EkfOptions",
