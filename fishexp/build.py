@@ -16,6 +16,7 @@ from fishexp.model import FishModel, TableI, alpha_to_u
 
 if TYPE_CHECKING:  # heavy modules are imported lazily
     from fishexp.ergodic import ErgodicBasis
+    from fishexp.exploration import ExplorationOptions
     from fishexp.pdfs import TargetPDF
     from fishexp.planning import DirectOptions, PlanProblem, PtoOptions
     from fishexp.tracking import ControlProblem, NmpcOptions, Reference, Scenario
@@ -264,3 +265,38 @@ def reference_from_plan(spec: ExperimentSpec, plan: Mapping[str, np.ndarray]) ->
         cols = continue_plan(plan, planner_model(spec), dt, spec.plan.substeps, extra)
     return Reference(t=cols["t"], X=cols["X"], Y=cols["Y"], psi=cols["psi"], p0=p0,
                      vx0=float(plan["vx"][0]), vy0=float(plan["vy"][0]), omega0=float(plan["omega"][0]))
+
+
+def explore_options(spec: ExperimentSpec) -> ExplorationOptions:
+    """The exploration's options (SPEC §10) from the spec's ``field``, ``sensor``, ``estimate``,
+    ``target`` and ``explore`` sections; ValueError without a ``field``."""
+    from fishexp.config.grids import load_field_grid
+    from fishexp.exploration import ExplorationOptions, ExploreOptions
+    from fishexp.exploration.field import FieldOptions, Peak, RandomPeaks, SensorOptions
+    from fishexp.exploration.gp import EstimateOptions
+    from fishexp.exploration.target import TargetOptions
+
+    f = spec.field
+    if f is None:
+        raise ValueError("field: fishexp explore needs a field section (the unknown field, SPEC §10)")
+    r = f.random
+    values = load_field_grid(Path(f.file)) if f.kind == "grid" and f.file is not None else None
+    field = FieldOptions(
+        kind=f.kind, background=f.background,
+        peaks=tuple(Peak(p.amplitude, (p.centre[0], p.centre[1]), p.scale) for p in f.peaks),
+        random=RandomPeaks(r.n_peaks, (r.amplitude[0], r.amplitude[1]), (r.scale[0], r.scale[1])),
+        values=values,
+    )
+    est, tg, e = spec.estimate, spec.target, spec.explore
+    return ExplorationOptions(
+        field=field,
+        sensor=SensorOptions(spec.sensor.noise, spec.sensor.period),
+        estimate=EstimateOptions(est.kernel, est.length_scale, est.signal_std, est.noise_std, est.fit,
+                                 (est.grid[0], est.grid[1]), est.thin, est.max_readings),
+        target=TargetOptions(tg.kind, tg.beta, tg.floor, tg.variance_share, tg.samples, tg.smooth),
+        explore=ExploreOptions(e.strategy, e.duration, e.replan_period, e.horizon, e.memory,
+                               e.localize_radius, e.row_spacing, e.replan_iterations,
+                               e.static_polish_iterations),
+        size=(spec.domain.size[0], spec.domain.size[1]),
+        seed=spec.seed,
+    )

@@ -123,6 +123,11 @@ class ExperimentSpec(Spec):
             value = getattr(e, key)
             if not divides(dt, value):
                 raise at_path(f"explore.{key}", f"{value} is not a multiple of plan.dt = {dt}")
+        delta = self.track.sample_time
+        for key in ("duration", "replan_period"):  # a new plan takes over at a control step
+            value = getattr(e, key)
+            if not divides(delta, value):
+                raise at_path(f"explore.{key}", f"{value} is not a multiple of track.sample_time = {delta}")
         sim_dt = self.track.sim_dt or self.track.sample_time / 20
         if not divides(sim_dt, self.sensor.period):
             raise at_path("sensor.period",

@@ -1,0 +1,70 @@
+"""The lawnmower pattern (SPEC §10 ``lawnmower``): rows along the tank's long side joined by half
+circles the fish can turn, the default spacing, and a pure-pursuit course law along it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["default_row_spacing", "lawnmower_waypoints", "pattern_length", "pursuit_course"]
+
+
+def _rows(size: tuple[float, float], spacing: float) -> tuple[np.ndarray, float, float]:
+    n = max(1, round(size[1] / spacing))
+    ys = spacing / 2 + spacing * np.arange(n)
+    ys = ys[ys <= size[1] - 1e-9] if n > 1 else np.array([size[1] / 2])
+    xm = spacing / 2 + 0.05  # the turn (a half circle of radius spacing / 2) stays inside
+    return ys, xm, size[0] - xm
+
+
+def lawnmower_waypoints(size: tuple[float, float], spacing: float, step: float = 0.05) -> np.ndarray:
+    """Polyline ``(m, 2)`` of the pattern: rows along X joined by half circles, then back."""
+    ys, x0, x1 = _rows(size, spacing)
+    pts = []
+    for j, y in enumerate(ys):
+        xa, xb = (x0, x1) if j % 2 == 0 else (x1, x0)
+        n = max(2, math.ceil(abs(xb - xa) / step) + 1)
+        pts.append(np.column_stack([np.linspace(xa, xb, n), np.full(n, y)]))
+        if j + 1 < len(ys):
+            r = (ys[j + 1] - y) / 2
+            side = 1.0 if j % 2 == 0 else -1.0  # turn outward at the row's end
+            th = np.linspace(-np.pi / 2, np.pi / 2, max(3, math.ceil(np.pi * r / step)))
+            pts.append(np.column_stack([xb + side * r * np.cos(th), y + r + r * np.sin(th)])[1:-1])
+    forward = np.vstack(pts)
+    return np.vstack([forward, forward[::-1][1:]])  # and back, if time is left
+
+
+def pattern_length(size: tuple[float, float], spacing: float) -> float:
+    """Length of one pass of the pattern (rows and turns)."""
+    ys, x0, x1 = _rows(size, spacing)
+    return len(ys) * (x1 - x0) + (len(ys) - 1) * math.pi * spacing / 2
+
+
+def default_row_spacing(size: tuple[float, float], duration: float, top_speed: float,
+                        localize_radius: float) -> float:
+    """SPEC §10: the narrowest spacing (1 cm steps, at least ``2 localize_radius``) whose
+    pattern finishes within the duration at the top cruise speed."""
+    s = 2.0 * localize_radius
+    while s < size[1] and pattern_length(size, s) / top_speed > duration:
+        s += 0.01
+    return round(s, 2)
+
+
+def pursuit_course(waypoints: np.ndarray, lookahead: float = 0.15) -> Callable[[float, float, float], float]:
+    """Course law of pure pursuit along a polyline, with monotone progress."""
+    seg = np.diff(waypoints, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    state = {"i": 0}
+
+    def course(X: float, Y: float, psi: float) -> float:
+        i = state["i"]
+        hi = min(len(waypoints), i + 40)
+        d = np.hypot(waypoints[i:hi, 0] - X, waypoints[i:hi, 1] - Y)
+        i = state["i"] = i + int(np.argmin(d))
+        s = cum[i] + lookahead
+        k = min(int(np.searchsorted(cum, s)), len(waypoints) - 1)
+        return math.atan2(waypoints[k, 1] - Y, waypoints[k, 0] - X)
+
+    return course
