@@ -7,6 +7,7 @@ The Python API (SPEC §11) is the same code the ``fishexp`` command line runs::
     spec = fishexp.load_spec("experiments/paper.yaml", overrides=["plan.harmonics=10"])
     plan = fishexp.plan(spec)             # PlanResult; writes no file
     track = fishexp.track(spec, plan)     # TrackResult (closed loop against the plant)
+    result = fishexp.explore(spec)        # ExploreResult (online exploration, SPEC §10)
     path = fishexp.run(spec, out="results/mine")   # a run directory, as `fishexp run`
     data = fishexp.read_run(path)
 
@@ -23,11 +24,13 @@ from fishexp.errors import ComputationError, FishexpError, InputError
 __all__ = [
     "ComputationError",
     "ExperimentSpec",
+    "ExploreResult",
     "FishexpError",
     "InputError",
     "PlanResult",
     "RunData",
     "TrackResult",
+    "explore",
     "load_spec",
     "plan",
     "read_run",
@@ -37,6 +40,7 @@ __all__ = [
 
 _LAZY = {
     "load_spec": "fishexp.api", "plan": "fishexp.api", "track": "fishexp.api", "run": "fishexp.api",
+    "explore": "fishexp.api", "ExploreResult": "fishexp.results",
     "read_run": "fishexp.results", "PlanResult": "fishexp.results", "TrackResult": "fishexp.results",
     "RunData": "fishexp.results", "ExperimentSpec": "fishexp.config",
 }

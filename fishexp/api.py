@@ -3,8 +3,9 @@
     spec = fishexp.load_spec("experiments/paper.yaml", overrides=["plan.harmonics=10"])
     plan = fishexp.plan(spec)             # PlanResult; writes no file
     track = fishexp.track(spec, plan)     # TrackResult (closed loop against the plant)
+    result = fishexp.explore(spec)        # ExploreResult (online exploration, SPEC §10)
     path = fishexp.run(spec, out="results/mine")   # what `fishexp run` does: a run directory
-    data = fishexp.read_run(path)         # RunData: spec, info, metrics, plan, track
+    data = fishexp.read_run(path)         # RunData: spec, info, metrics, plan, track, explore
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from pathlib import Path
 
 from fishexp import config, pipeline
 from fishexp.config import ExperimentSpec
-from fishexp.results import PlanResult, RunData, TrackResult, read_run
+from fishexp.results import ExploreResult, PlanResult, RunData, TrackResult, read_run
 
-__all__ = ["PlanResult", "RunData", "TrackResult", "load_spec", "plan", "read_run", "run", "track"]
+__all__ = ["ExploreResult", "PlanResult", "RunData", "TrackResult", "explore", "load_spec", "plan",
+           "read_run", "run", "track"]
 
 
 def load_spec(path: str | Path, overrides: Sequence[str] | None = None) -> ExperimentSpec:
@@ -37,6 +39,13 @@ def track(spec: ExperimentSpec, plan: PlanResult,
     """The closed loop of ``spec``'s NMPC tracking ``plan`` against the plant (SPEC §5);
     ``progress(done, total)`` after each control step. Writes no file."""
     return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress))
+
+
+def explore(spec: ExperimentSpec, progress: Callable[[int, int], None] | None = None) -> ExploreResult:
+    """The online exploration of ``spec``'s unknown field (SPEC §10: needs a ``field`` section);
+    ``progress(simulated s, duration s)`` after each replan period. Writes no file; raises
+    :class:`fishexp.InputError` for bad input, :class:`fishexp.ComputationError` when it fails."""
+    return pipeline.explore_result(spec, pipeline.Hooks(progress=progress))
 
 
 def run(spec: ExperimentSpec, out: str | Path | None = None) -> Path:

@@ -159,6 +159,15 @@ def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt 
 
 
 @app.command()
+def explore(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
+    """Online exploration of an unknown field (SPEC §10): estimate it, re-plan, find the hotspot."""
+    from fishexp import commands
+
+    path = _guard(lambda: commands.explore(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
+    typer.echo(f"results in {path}")
+
+
+@app.command()
 def sweep(
     sweep_file: Annotated[Path, typer.Argument(help="Sweep spec (YAML).", show_default=False)],
     workers: Annotated[int | None, typer.Option(help="Local worker processes (default: cores).")] = None,

@@ -110,6 +110,25 @@ def run(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str]
     return path
 
 
+def _explore_summary(m: dict[str, Any]) -> str:
+    t = m.get("time_to_localize_s")
+    rf = m.get("realtime_factor")
+    return (f"hotspot {'localised at ' + format(t, '.0f') + ' s' if t is not None else 'not localised'} "
+            f"(final error {m['hotspot_error_final_m'] * 100:.3g} cm), map RMSE {m['map_rmse_final']:.3g}, "
+            f"{m['readings_near_hotspot'] * 100:.3g} % of {m['readings']} readings near it, realtime factor "
+            f"{'n/a' if rf is None else format(rf, '.3g')}")
+
+
+def explore(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str], echo: Echo = _noop,
+            quiet: bool = False) -> Path:
+    """``fishexp explore``: online exploration of the spec's unknown field (SPEC §10)."""
+    spec = load_spec(spec_path, overrides)
+    with progress_bar("explore [simulated s]", quiet) as update:
+        path, result = pipeline.explore_run(spec, out, argv, Hooks(progress=update), str(spec_path))
+    echo(_explore_summary(result.metrics))
+    return path
+
+
 # ----------------------------------------------------------------------------- sweep / show / plot
 def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: str | None,
           quiet: bool = False) -> tuple[Path, dict[str, dict[str, Any]]]:

@@ -1,7 +1,8 @@
 """The computations behind the commands and the Python API, with no user interface.
 
-``plan_result`` / ``track_result`` compute (no file is touched); ``plan_run``, ``track_run``,
-``full_run`` and ``simulate_run`` also write a run directory (SPEC §7). Every function builds
+``plan_result`` / ``track_result`` / ``explore_result`` compute (no file is touched); ``plan_run``,
+``track_run``, ``full_run``, ``explore_run`` and ``simulate_run`` also write a run directory
+(SPEC §7). Every function builds
 and checks all of its problems before it creates a run directory, so bad input
 (:class:`~fishexp.errors.InputError`) leaves nothing behind; a computation that fails raises
 :class:`~fishexp.errors.ComputationError` after its run directory says ``failed``. Progress and
@@ -23,7 +24,7 @@ import numpy as np
 from fishexp import build, interrupts
 from fishexp.config import ExperimentSpec, dump_spec
 from fishexp.errors import ComputationError, InputError
-from fishexp.results import PlanResult, TrackResult
+from fishexp.results import ExploreResult, PlanResult, TrackResult
 from fishexp.rundir import RunDirectory, read_run_status
 
 T = TypeVar("T")
@@ -46,7 +47,8 @@ class Hooks:
     """Where a computation reports as it goes (all optional).
 
     ``iteration``: each planner iteration's record; ``progress``: ``(done, total)`` control
-    steps of the closed loop; ``warn``: a one-line warning (e.g. a plan that did not converge).
+    steps of the closed loop (for an exploration: simulated seconds); ``warn``: a one-line warning
+    (e.g. a plan that did not converge).
     """
 
     iteration: Callable[[dict[str, float]], None] | None = None
@@ -143,6 +145,39 @@ def track_result(spec: ExperimentSpec, plan: PlanResult, hooks: Hooks = NO_HOOKS
     return _track(spec, _tracking(spec, source), plan, hooks)
 
 
+@dataclass(frozen=True, eq=False)
+class _Exploring:
+    options: Any
+    fish: Any
+
+
+def _exploring(spec: ExperimentSpec, source: str) -> _Exploring:
+    def make() -> _Exploring:
+        from fishexp.exploration.adapters import fish_setup
+
+        return _Exploring(build.explore_options(spec), fish_setup(spec))
+
+    return _as_input_error(source, make)
+
+
+def _explore(spec: ExperimentSpec, exploring: _Exploring, hooks: Hooks) -> ExploreResult:
+    from fishexp.exploration import explore
+    from fishexp.planning import PlanningError
+    from fishexp.tracking import TrackingError
+
+    try:
+        solution = explore(exploring.options, exploring.fish, hooks.progress)
+    except (TrackingError, PlanningError) as exc:
+        raise ComputationError(f"exploration failed: {exc}") from None
+    return ExploreResult.from_solution(solution, spec)
+
+
+@_interruptible
+def explore_result(spec: ExperimentSpec, hooks: Hooks = NO_HOOKS, source: str = "<spec>") -> ExploreResult:
+    """The online exploration of the spec's unknown field (SPEC §10); writes nothing."""
+    return _explore(spec, _exploring(spec, source), hooks)
+
+
 # ----------------------------------------------------------------------------- run directories
 def open_run(spec: ExperimentSpec, out: Path | None) -> RunDirectory:
     """A new run directory holding the resolved spec."""
@@ -237,6 +272,19 @@ def full_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hoo
         track.write(run)
         _finish_files(run)
     return run.path, plan, track
+
+
+@_interruptible
+def explore_run(spec: ExperimentSpec, out: Path | None, argv: list[str], hooks: Hooks = NO_HOOKS,
+                source: str = "<spec>") -> tuple[Path, ExploreResult]:
+    """``fishexp explore``: an online exploration in a new run directory (SPEC §10 files)."""
+    exploring = _exploring(spec, source)
+    run = open_run(spec, out)
+    with run.running("explore", argv, spec.seed, _report(run)):
+        result = _explore(spec, exploring, hooks)
+        result.write(run)
+        _finish_files(run)
+    return run.path, result
 
 
 def compare_run(dirs: list[Path], out: Path | None, argv: list[str]) -> tuple[Path, Any]:

@@ -244,3 +244,11 @@ def sweep_figure(metric: str, xlabel: str, series: Mapping[str, tuple[Sequence[A
     if any(series):
         ax.legend(fontsize=8)
     return fig
+
+
+def draw_exploration(ax: Any, explore: Columns, maps: Mapping[str, np.ndarray],
+                     metrics: Mapping[str, Any]) -> Any:
+    """The exploration's path over the true field (:mod:`fishexp.explore_plots`)."""
+    from fishexp.explore_plots import draw_exploration as draw
+
+    return draw(ax, explore, maps, metrics)

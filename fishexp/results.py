@@ -23,6 +23,7 @@ from fishexp.model import Inputs, both_parametrisations
 
 if TYPE_CHECKING:
     from fishexp.config import ExperimentSpec
+    from fishexp.exploration import ExploreSolution
     from fishexp.planning import PlanSolution
     from fishexp.rundir import RunDirectory
     from fishexp.tracking import ClosedLoopSolution
@@ -45,6 +46,15 @@ SOLVER_COLUMNS: tuple[str, ...] = ("step", "t", "solve_time_s", "iterations", "s
 #: computed with) and ``track_solver.csv`` the estimator's update time.
 ESTIMATE_SUFFIX = "_est"
 ESTIMATOR_SOLVER_COLUMNS: tuple[str, ...] = ("estimator_time_s",)
+EXPLORE_COLUMNS: tuple[str, ...] = (
+    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2", "X_ref", "Y_ref", "plan_id",
+)
+READING_COLUMNS: tuple[str, ...] = ("t", "X", "Y", "value")
+REPLAN_COLUMNS: tuple[str, ...] = (
+    "plan_id", "t", "estimate_time_s", "target_time_s", "plan_time_s", "objective", "ergodic_metric",
+    "readings", "argmax_X", "argmax_Y", "map_rmse", "hotspot_error_m",
+)
+MAP_KEYS: tuple[str, ...] = ("x", "y", "truth", "t", "mean", "std", "target")
 
 
 def _checked(cols: Mapping[str, np.ndarray], names: tuple[str, ...], path: Path) -> Columns:
@@ -230,6 +240,75 @@ class TrackResult:
         return _dataframe(self.data)
 
 
+# ----------------------------------------------------------------------------- explore
+@dataclass(frozen=True, eq=False)
+class ExploreResult:
+    """An online exploration (SPEC §10): ``explore.csv`` (one row per plant step), ``readings.csv``,
+    ``replans.csv`` (one row per replan and one at the end), ``maps.npz`` (the truth, and the
+    estimate's mean, std and the target density at each replan) and the ``explore`` metrics."""
+
+    data: Columns
+    readings: Columns
+    replans: Columns
+    maps: dict[str, np.ndarray]
+    metrics: dict[str, Any]
+    spec: ExperimentSpec | None = None
+
+    @classmethod
+    def from_solution(cls, solution: ExploreSolution, spec: ExperimentSpec | None = None) -> ExploreResult:
+        data = {k: np.asarray(solution.columns[k]) for k in EXPLORE_COLUMNS}
+        data["plan_id"] = data["plan_id"].astype(int)
+        reps = {k: np.array([np.nan if r.get(k) is None else r[k] for r in solution.replans], dtype=float)
+                for k in REPLAN_COLUMNS}
+        for k in ("plan_id", "readings"):
+            reps[k] = reps[k].astype(int)
+        readings = {k: np.asarray(solution.readings[k], dtype=float) for k in READING_COLUMNS}
+        maps = {k: np.asarray(solution.maps[k], dtype=float) for k in MAP_KEYS}
+        return cls(data, readings, reps, maps, dict(solution.metrics), spec)
+
+    def columns(self) -> Columns:
+        """The ``explore.csv`` columns, name -> array (copies)."""
+        return {k: v.copy() for k, v in self.data.items()}
+
+    def write(self, run: RunDirectory) -> None:
+        """The files of SPEC §10 and the ``explore`` section of ``metrics.json``."""
+        import io
+
+        run.write_csv("explore.csv", self.data)
+        run.write_csv("readings.csv", self.readings)
+        run.write_csv("replans.csv", self.replans)
+        buf = io.BytesIO()
+        np.savez(buf, allow_pickle=False, **self.maps)  # plain arrays: np.load needs no pickle
+        run.write_bytes("maps.npz", buf.getvalue())
+        run.update_metrics("explore", self.metrics)
+
+    @classmethod
+    def read(cls, run_dir: Path, metrics: dict[str, Any], spec: ExperimentSpec | None) -> ExploreResult:
+        run_dir = Path(run_dir)
+        data = _read(run_dir / "explore.csv", EXPLORE_COLUMNS)
+        data["plan_id"] = data["plan_id"].astype(int)
+        readings = _read(run_dir / "readings.csv", READING_COLUMNS)
+        replans = _read(run_dir / "replans.csv", REPLAN_COLUMNS)
+        try:
+            with np.load(run_dir / "maps.npz", allow_pickle=False) as npz:
+                maps = {k: np.asarray(npz[k]) for k in MAP_KEYS}
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(f"{run_dir / 'maps.npz'}: cannot be read: {exc}") from None
+        return cls(data, readings, replans, maps, dict(metrics), spec)
+
+    def plot(self, ax: Any = None) -> Any:
+        """The path over the true field, the true and the estimated hotspot; returns the Axes."""
+        from fishexp import plots
+
+        ax = _axes(ax)
+        plots.draw_exploration(ax, self.data, self.maps, self.metrics)
+        return ax
+
+    def to_pandas(self) -> Any:
+        """``explore.csv`` as a pandas DataFrame (needs pandas)."""
+        return _dataframe(self.data)
+
+
 def _dataframe(cols: Columns) -> Any:
     try:
         import pandas as pd  # type: ignore[import-untyped]
@@ -251,6 +330,7 @@ class RunData:
     track: TrackResult | None = None
     simulation: Columns | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    explore: ExploreResult | None = None
 
 
 def read_run(path: Path | str) -> RunData:
@@ -272,4 +352,6 @@ def read_run(path: Path | str) -> RunData:
     track = (TrackResult.read(path, metrics.get("track", {}), plan, spec)
              if (path / "track.csv").is_file() else None)
     sim = _read(path / "simulation.csv", ("t", "X", "Y")) if (path / "simulation.csv").is_file() else None
-    return RunData(path, spec, info, metrics, plan, track, sim)
+    explore = (ExploreResult.read(path, metrics.get("explore", {}), spec)
+               if (path / "explore.csv").is_file() else None)
+    return RunData(path, spec, info, metrics, plan, track, sim, explore=explore)

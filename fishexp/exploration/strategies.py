@@ -24,8 +24,8 @@ import numpy as np
 
 from fishexp.exploration.gp import Posterior
 from fishexp.exploration.kinematics import Unicycle, wrap
-from fishexp.exploration.paths import Path, concat
 from fishexp.exploration.lawnmower import lawnmower_waypoints, pursuit_course
+from fishexp.exploration.paths import Path, concat
 
 __all__ = ["ErgodicStrategy", "GreedyStrategy", "LawnmowerStrategy", "Planner", "ReplanContext",
            "StaticStrategy", "build_receding", "memory_phi"]
@@ -49,7 +49,8 @@ class Planner(Protocol):
     """An ergodic planner: a plan over ``[t0, t0 + horizon]`` from ``z0`` on coefficients ``phi``,
     warm-started from ``previous`` (shifted to ``t0``) when given."""
 
-    key: str
+    @property
+    def key(self) -> str: ...
 
     def plan(self, z0: np.ndarray, t0: float, horizon: float, phi: np.ndarray, previous: Path | None,
              iterations: int | None = None) -> Path: ...

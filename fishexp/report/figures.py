@@ -7,6 +7,7 @@ The same function serves the commands (right after they write their CSVs) and
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +69,8 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
         title = (f"{spec.model.preset}: alpha0 = {np.degrees(sim['alpha0'][0]):.4g} deg, "
                  f"alpha_a = {np.degrees(sim['alpha_a'][0]):.4g} deg")
         written.append(plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))
+    if (run_dir / "explore.csv").exists():
+        written.extend(_draw_explore(run_dir, spec, out, animate))
     if plan is None and track is None:
         return written
     xg, yg, dens = density_grid(spec)
@@ -113,9 +116,42 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     return written
 
 
+def _draw_explore(run_dir: Path, spec: ExperimentSpec, out: Path, animate: bool) -> list[Path]:
+    """The figures (and ``explore.gif``) of an exploration run, from its files."""
+    from fishexp import explore_plots as ep
+    from fishexp.results import ExploreResult
+
+    res = ExploreResult.read(run_dir, _explore_metrics(run_dir), spec)
+    written = [
+        plots.save(ep.path_figure(res.data, res.maps, res.metrics), out / "explore_path.png"),
+        plots.save(ep.snapshots_figure(res.maps, res.readings, res.replans, res.metrics),
+                   out / "explore_snapshots.png"),
+        plots.save(ep.errors_figure(res.replans, res.metrics, spec.explore.localize_radius),
+                   out / "explore_errors.png"),
+        plots.save(plots.inputs_figure(res.data, _bounds(spec), "applied inputs", step=True),
+                   out / "explore_inputs.png"),
+    ]
+    if animate:
+        from fishexp.report.explore_animation import write_explore_animation
+
+        written.append(write_explore_animation(out / "explore.gif", res.data, res.readings, res.maps,
+                                               res.metrics))
+    return written
+
+
+def _explore_metrics(run_dir: Path) -> dict[str, Any]:
+    import json
+
+    path = run_dir / "metrics.json"
+    data = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+    return dict(data.get("explore", {}))
+
+
 #: The metrics a sweep figure shows, when present.
 SWEEP_METRICS = ("plan.ergodic_metric", "plan.objective", "plan.solve_time_s", "track.rmse_position",
-                 "track.rmse_position_late", "track.solve_time_median_s", "track.ergodic_metric")
+                 "track.rmse_position_late", "track.solve_time_median_s", "track.ergodic_metric",
+                 "explore.time_to_localize_s", "explore.readings_near_hotspot",
+                 "explore.hotspot_error_final_m", "explore.map_rmse_final", "explore.realtime_factor")
 
 
 def draw_sweep(sweep_dir: Path) -> list[Path]:

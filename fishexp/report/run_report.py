@@ -36,6 +36,15 @@ CAPTIONS: dict[str, str] = {
     "track_rates.png": "Applied input changes per control period against the rate limits.",
     "track_solve_time.png": "NMPC solve time per control step, to compare with the control period.",
     "simulation.png": "Open-loop plant from rest under constant inputs: path, speed and yaw rate.",
+    "explore_path.png": "The fish's path over the true field (never seen by the fish): it should visit "
+                        "the hottest spot (cyan star) and end with its estimate (green cross) on it.",
+    "explore_snapshots.png": "The estimate beside the truth at a few replan times, with the readings so "
+                             "far, and the target density the planner covered next: the estimate should "
+                             "converge to the truth near the hotspot and the target concentrate there.",
+    "explore_errors.png": "Hotspot error (log scale) and map RMSE at each replan: the error should drop "
+                          "below localize_radius (dashed) and stay there from time_to_localize_s (dotted).",
+    "explore_inputs.png": "Applied inputs of the tracked exploration, held over each control period, with "
+                          "their box.",
 }
 ANIMATIONS: dict[str, str] = {
     "tracking.gif": "Animation of the closed loop: the fish (its heading, tail bias and amplitude), the "
@@ -44,7 +53,7 @@ ANIMATIONS: dict[str, str] = {
                    "it learns.",
 }
 CSV_FILES = ("plan.csv", "plan_iterations.csv", "track.csv", "track_solver.csv", "simulation.csv",
-             "explore.csv", "readings.csv", "replans.csv")
+             "explore.csv", "readings.csv", "replans.csv", "maps.npz")
 
 
 def _figures(run_dir: Path) -> list[str]:
