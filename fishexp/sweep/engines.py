@@ -38,6 +38,9 @@ def run_case(config: dict[str, Any], command: str, case_dir: str, in_worker: boo
         if command == "plan":
             _, plan = pipeline.plan_run(spec, Path(case_dir), argv, source=case_dir)
             metrics = {"plan": plan.metrics}
+        elif command == "explore":
+            _, result = pipeline.explore_run(spec, Path(case_dir), argv, source=case_dir)
+            metrics = {"explore": result.metrics}
         else:
             _, plan, track = pipeline.full_run(spec, Path(case_dir), argv, source=case_dir, command=command)
             metrics = {"plan": plan.metrics, "track": track.metrics}

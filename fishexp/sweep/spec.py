@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from fishexp.config import format_errors, read_yaml, set_dotted, validate_data
 from fishexp.errors import InputError
 
-Command = Literal["plan", "track", "run"]
+Command = Literal["plan", "track", "run", "explore"]
 
 
 class SweepSpec(BaseModel):

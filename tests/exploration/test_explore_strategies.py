@@ -1,0 +1,80 @@
+"""Strategies: memory shifts the plan away from covered ground, the lawnmower's default spacing,
+time_to_localize; each baseline produces a feasible tracked path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import fishexp
+from fishexp.exploration.adapters import FishPlanner, fish_setup
+from fishexp.exploration.lawnmower import default_row_spacing, pattern_length
+from fishexp.exploration.metrics import time_to_localize
+from fishexp.exploration.paths import Path
+from fishexp.exploration.strategies import memory_phi
+from fishexp.pdfs import UniformPDF
+from tests.exploration.short import short_spec
+
+SIZE = (6.0, 2.0)
+
+
+def test_memory_lowers_the_priority_of_covered_ground() -> None:
+    spec = short_spec("explore.horizon=60")
+    fish = fish_setup(spec)
+    basis = fish.plan_problem.basis
+    phi = UniformPDF().coefficients(basis)
+    t = np.arange(0, 240.5, 0.5)  # travelled: the left half, back and forth, for 240 s
+    X = 1.5 + 1.2 * np.sin(2 * np.pi * t / 150)
+    Y = 1.0 + 0.8 * np.sin(2 * np.pi * t / 37)
+    past = Path(t, X, Y, np.zeros_like(t))
+    phi_m, a = memory_phi(basis, phi, past, 60.0)
+    assert a == pytest.approx(240 / 300)
+    planner = FishPlanner(fish)
+    z0 = np.array(fish.plan_problem.z0, float)
+    z0[3:6] = (3.0, 1.0, math.pi)  # in the middle, heading into the covered half
+    with_mem = planner.plan(z0, 240.0, 60.0, phi_m, None, 15)
+    without = planner.plan(z0, 240.0, 60.0, phi, None, 15)
+    share = [float(np.mean(p.X < 3.0)) for p in (with_mem, without)]
+    assert share[0] < share[1] - 0.2  # memory: the covered half loses priority
+    assert share[0] < 0.4
+
+
+def test_time_to_localize() -> None:
+    t = np.array([0, 30, 60, 90, 120.0])
+    assert time_to_localize(t, np.array([1, 0.1, 1, 0.1, 0.1]), 0.2) == 90.0
+    assert time_to_localize(t, np.array([0.1] * 5), 0.2) == 0.0
+    assert time_to_localize(t, np.array([0.1, 0.1, 0.1, 0.1, 0.3]), 0.2) is None
+
+
+def test_default_row_spacing() -> None:
+    s = default_row_spacing(SIZE, 600.0, 0.0628, 0.2)
+    assert s == 0.4 and pattern_length(SIZE, s) / 0.0628 <= 600.0
+    assert default_row_spacing(SIZE, 300.0, 0.0628, 0.2) > 0.4
+
+
+@pytest.mark.parametrize("strategy", ["lawnmower", "static", "greedy"])
+def test_each_baseline_produces_a_feasible_tracked_path(strategy: str) -> None:
+    """The baseline's path tracked by the NMPC against the plant: inputs in their box, changes
+    within the rate limits, the fish in the tank and following its reference, readings every
+    second at the plant's own positions."""
+    spec = short_spec(f"explore.strategy={strategy}")
+    res = fishexp.explore(spec)
+    c = res.columns()
+    assert c["t"][-1] == pytest.approx(60.0)
+    c_ = spec.constraints
+    a0, aa = c["alpha0"], c["alpha_a"]
+    assert np.all(np.abs(a0) <= math.radians(c_.alpha0_deg[1]) + 1e-6)
+    assert np.all((aa >= math.radians(c_.alpha_a_deg[0]) - 1e-6) & (aa <= math.radians(c_.alpha_a_deg[1]) + 1e-6))
+    held = np.stack([a0, aa], axis=1)[::20]  # one row per control period (sim_dt = delta / 20)
+    assert np.max(np.abs(np.diff(held, axis=0))) <= c_.rate * spec.track.sample_time + 1e-6
+    assert c["X"].min() > -0.1 and c["X"].max() < 6.1 and c["Y"].min() > -0.1 and c["Y"].max() < 2.1
+    err = np.hypot(c["X"] - c["X_ref"], c["Y"] - c["Y_ref"])
+    assert np.median(err[len(err) // 2:]) < 0.1  # tracked, not merely simulated
+    assert res.metrics["solver_failures"] == 0
+    rd = res.readings
+    assert rd["t"].size == 61
+    i = np.rint(rd["t"] / spec.track.sim_dt).astype(int)
+    assert np.allclose(rd["X"], c["X"][i]) and np.allclose(rd["Y"], c["Y"][i])
+    assert res.metrics["path_length_m"] > 2.0  # it swims (about 6 cm/s)
