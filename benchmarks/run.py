@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/run.py [--quick] [--out PATH] [--only plan,growth,nmpc,dompc,pipeline]
     .venv/bin/python benchmarks/run.py --only reference     # direct multi-start, not in the default run
+    .venv/bin/python benchmarks/run.py --only explore       # issue 12's sweeps (~30 min), not by default
 
 Prints rich tables and writes one JSON file (default ``results/bench-<YYYYmmdd-HHMMSS>.json``).
 See ``benchmarks/README.md`` for what every figure means.
@@ -25,8 +26,9 @@ from common import EXPERIMENTS, ROOT, fmt, machine, ms, pin_threads
 
 pin_threads()  # before numpy / casadi are imported
 
-SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep", "reference")
-#: Run by default (``reference``, the direct multi-start of issue 11, takes ~20-60 min: ask for it).
+SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep", "reference", "explore")
+#: Run by default (``reference``, the direct multi-start of issue 11, takes ~20-60 min, and
+#: ``explore``, issue 12's strategy comparison (bench_explore.py --run), ~25 min: ask for them).
 DEFAULT_SECTIONS = ("plan", "growth", "nmpc", "dompc", "pipeline", "sweep")
 PROBLEMS = ("paper", "physical", "mixture")
 
@@ -528,6 +530,12 @@ def main(argv: list[str] | None = None) -> int:
             res["sweep"] = run_sweep_bench(prof)
         elif sec == "reference":
             res["reference"] = run_reference(prof)
+        elif sec == "explore":
+            import bench_explore
+
+            explore_json = out.with_suffix(".explore.json")
+            bench_explore.main(["--run", "--json", str(explore_json)])
+            res["explore"] = json.loads(explore_json.read_text())
         res["section_wall_s"][sec] = time.perf_counter() - t0
         _write(out, res)  # partial results survive a crash in a later section
     res["total_wall_s"] = time.perf_counter() - t_all

@@ -41,7 +41,8 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
     image = ax.imshow(maps["mean"][0], extent=(x[0], x[-1], y[0], y[-1]), origin="lower", cmap="inferno",
                       vmin=lo, vmax=hi, aspect="equal", interpolation="bilinear")
     ax.contour(x, y, maps["truth"], levels=6, colors="cyan", linewidths=0.6, alpha=0.7)
-    ax.plot([float(metrics["true_argmax_X"])], [float(metrics["true_argmax_Y"])], "*", color="cyan", ms=11, mec="k")
+    ax.plot([float(metrics["true_argmax_X"])], [float(metrics["true_argmax_Y"])], "*", color="cyan", ms=11,
+            mec="k")
     behind, = ax.plot([], [], "-", color="white", lw=1.0)
     dots, = ax.plot([], [], ".", color="lime", ms=2)
     size = 0.035 * math.hypot(L1, L2)

@@ -154,6 +154,13 @@ SWEEP_METRICS = ("plan.ergodic_metric", "plan.objective", "plan.solve_time_s", "
                  "explore.hotspot_error_final_m", "explore.map_rmse_final", "explore.realtime_factor")
 
 
+def _mean(values: list[float]) -> float:
+    """Mean of the finite values (NaN when none: e.g. a hotspot never localised)."""
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else float("nan")
+
+
 def draw_sweep(sweep_dir: Path) -> list[Path]:
     """Figures of the main metrics against the swept values, from ``summary.csv``."""
     import yaml
@@ -181,7 +188,7 @@ def draw_sweep(sweep_dir: Path) -> list[Path]:
             if not categorical:
                 xs.sort()
             # Repeats (several seeds) average into one point.
-            ys = [float(np.nanmean([y_all[i] for i in sel if x_all[i] == x])) for x in xs]
+            ys = [_mean([y_all[i] for i in sel if x_all[i] == x]) for x in xs]
             series[label] = (xs, ys)
         fig = plots.sweep_figure(metric, x_key, series, categorical)
         written.append(plots.save(fig, sweep_dir / "figures" / f"{metric}.png"))

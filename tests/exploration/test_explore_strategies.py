@@ -66,7 +66,8 @@ def test_each_baseline_produces_a_feasible_tracked_path(strategy: str) -> None:
     c_ = spec.constraints
     a0, aa = c["alpha0"], c["alpha_a"]
     assert np.all(np.abs(a0) <= math.radians(c_.alpha0_deg[1]) + 1e-6)
-    assert np.all((aa >= math.radians(c_.alpha_a_deg[0]) - 1e-6) & (aa <= math.radians(c_.alpha_a_deg[1]) + 1e-6))
+    lo, hi = math.radians(c_.alpha_a_deg[0]), math.radians(c_.alpha_a_deg[1])
+    assert np.all((aa >= lo - 1e-6) & (aa <= hi + 1e-6))
     held = np.stack([a0, aa], axis=1)[::20]  # one row per control period (sim_dt = delta / 20)
     assert np.max(np.abs(np.diff(held, axis=0))) <= c_.rate * spec.track.sample_time + 1e-6
     assert c["X"].min() > -0.1 and c["X"].max() < 6.1 and c["Y"].min() > -0.1 and c["Y"].max() < 2.1

@@ -1,0 +1,82 @@
+"""``fishexp explore`` refuses bad input with one line and exit 2, writing nothing; a failed or
+interrupted exploration says so in its run directory and never overwrites an earlier run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fishexp.cli import app
+from tests.exploration.short import short_overrides, spec_path
+from tests.helpers import EXPERIMENTS
+
+runner = CliRunner()
+
+
+def invoke(spec: Path, out: Path, *sets: str) -> object:
+    args = ["explore", str(spec), "--out", str(out), "-q"]
+    for s in sets:
+        args += ["--set", s]
+    return runner.invoke(app, args)
+
+
+@pytest.mark.parametrize(("spec", "sets", "words"), [
+    (EXPERIMENTS / "physical.yaml", [], "field: fishexp explore needs a field section"),
+    (spec_path(), ["field.peaks=[{amplitude: 2.0, centre: [6.5, 1.0], scale: 0.3}]"], "outside the domain"),
+    (spec_path(), ["field.peaks=[{amplitude: 2.0, centre: [1.0, 1.0], scale: -0.3}]"], "field.peaks.0.scale"),
+    (spec_path(), ["estimate.length_scale=0"], "estimate.length_scale"),
+    (spec_path(), ["sensor.noise=-0.1"], "sensor.noise"),
+    (spec_path(), ["explore.replan_period=120"], "longer than the horizon"),
+    (spec_path(), ["explore.horizon=90.2"], "not a multiple of plan.dt"),
+    (spec_path(), ["explore.duration=600.3"], "not a multiple of plan.dt"),
+    (spec_path(), ["explore.replan_period=30.5"], "not a multiple of track.sample_time"),
+    (spec_path(), ["explore.strategy=spiral"], "explore.strategy"),
+    (spec_path(), ["target.kind=entropy"], "target.kind"),
+    (spec_path(), ["target.variance_share=0.99"], "exceeds 1"),
+    (spec_path(), ["field.kind=grid", "field.file=missing.npy"], "field.file"),
+])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path: Path, spec: Path, sets: list[str],
+                                                          words: str) -> None:
+    out = tmp_path / "out"
+    result = invoke(spec, out, *sets)
+    assert result.exit_code == 2, result.output  # type: ignore[attr-defined]
+    lines = result.stderr.strip().splitlines()  # type: ignore[attr-defined]
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in result.output  # type: ignore[attr-defined]
+    assert not out.exists()
+
+
+def test_a_failed_exploration_is_recorded_and_never_overwrites(tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.exploration as exploration
+    from fishexp.tracking import TrackingError
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise TrackingError("NMPC solver failed 6 times in a row")
+
+    monkeypatch.setattr(exploration, "explore", fail)
+    out = tmp_path / "failed"
+    result = invoke(spec_path(), out, *short_overrides())
+    assert result.exit_code == 1  # type: ignore[attr-defined]
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "failed" and "NMPC solver failed" in info["error"]
+    assert "This run failed" in (out / "report.html").read_text()
+    before = (out / "run.json").read_bytes()
+    again = invoke(spec_path(), out, *short_overrides())
+    assert again.exit_code == 2 and "already exists" in again.stderr  # type: ignore[attr-defined]
+    assert (out / "run.json").read_bytes() == before
+
+
+def test_ctrl_c_marks_the_exploration_interrupted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.exploration as exploration
+
+    def interrupt(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(exploration, "explore", interrupt)
+    out = tmp_path / "stopped"
+    result = invoke(spec_path(), out, *short_overrides())
+    assert result.exit_code == 130  # type: ignore[attr-defined]
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
