@@ -140,9 +140,12 @@ def analyse(rows: list[dict[str, Any]], duration: float, period: float,
     default = next((float(r["row_spacing_m"]) for r in lm_rows if r.get("row_spacing_m") is not None), None)
     res["default_row_spacing_m"] = default
     spacings: dict[str, float] = {f"{default:g} m (default)": lm["time_to_localize_s"]["median"]}
+    never = {f"{default:g} m (default)": st["lawnmower"]["never"]}
     for sp in sorted({float(r["explore.row_spacing"]) for r in rows_sweep or []}):
         sel = [r for r in rows_sweep or [] if float(r["explore.row_spacing"]) == sp]
         spacings[f"{sp:g} m"] = quartiles(values(sel, "time_to_localize_s", duration))["median"]
+        never[f"{sp:g} m"] = sum(1 for r in sel if ttl(r, math.inf) == math.inf)
+    res["lawnmower_spacings_never"] = never
     res["lawnmower_spacings_median_time_s"] = spacings
     best = min(spacings.items(), key=lambda kv: kv[1])
     res["lawnmower_best"] = {"spacing": best[0], "median_time_s": best[1],
@@ -190,7 +193,7 @@ def print_tables(res: dict[str, Any], rt: dict[str, Any] | None) -> None:
               f"{'pass' if g['pass'] else 'MISS'}")
     sp = res["lawnmower_spacings_median_time_s"]
     print("\nLawnmower median time_to_localize_s by row spacing: "
-          + ", ".join(f"{k}: {v:.0f} s" for k, v in sp.items())
+          + ", ".join(f"{k}: {v:.0f} s ({res['lawnmower_spacings_never'][k]} never)" for k, v in sp.items())
           + f"; best {res['lawnmower_best']['spacing']}, ergodic at "
           f"{res['lawnmower_best']['ergodic_ratio']:.2f}x of it")
     if rt is not None:
