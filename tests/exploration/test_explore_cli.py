@@ -80,3 +80,21 @@ def test_ctrl_c_marks_the_exploration_interrupted(tmp_path: Path, monkeypatch: p
     result = invoke(spec_path(), out, *short_overrides())
     assert result.exit_code == 130  # type: ignore[attr-defined]
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+
+
+def test_a_sweep_of_explorations_summarises_the_explore_metrics(tmp_path: Path) -> None:
+    from fishexp.csvio import read_csv
+
+    sweep = tmp_path / "sweep.yaml"
+    sets = dict(s.split("=", 1) for s in short_overrides("explore.duration=30", "report.animation=false"))
+    fixed = "".join(f"  {k}: [{v}]\n" for k, v in sets.items())
+    sweep.write_text(f"name: sw\nbase: {spec_path()}\ncommand: explore\ngrid:\n"
+                     f"  explore.strategy: [lawnmower, greedy]\n{fixed}")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["sweep", str(sweep), "--out", str(out), "--workers", "1", "-q"])
+    assert result.exit_code == 0, result.output
+    summary = read_csv(out / "summary.csv")
+    assert list(summary["explore.strategy"]) == ["lawnmower", "greedy"]
+    assert list(summary["status"]) == ["ok", "ok"]
+    assert all(v > 0 for v in summary["explore.readings"]) and "explore.map_rmse_final" in summary
+    assert "explore.map_rmse_final" in (out / "report.html").read_text()
