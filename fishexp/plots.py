@@ -241,8 +241,13 @@ def sweep_figure(metric: str, xlabel: str, series: Mapping[str, tuple[Sequence[A
             ax.set_xticks(list(xs), [str(v) for v in x])
     ax.set(xlabel=xlabel, ylabel=metric, title=metric)
     ax.grid(alpha=0.3)
-    if any(series):
+    # A legend of many lines (e.g. 12 seeds) would squeeze the axes to nothing: beside the axes
+    # in columns up to 24 lines, none beyond (the summary table names them).
+    if any(series) and len(series) <= 6:
         ax.legend(fontsize=8)
+    elif any(series) and len(series) <= 24:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  ncol=1 + (len(series) - 1) // 12, frameon=False)
     return fig
 
 

@@ -172,7 +172,9 @@ def draw_sweep(sweep_dir: Path) -> list[Path]:
     if not keys or len(summary.get("case", ())) == 0:
         return []
     ok = np.asarray(summary["status"]) == "ok"
-    x_key, rest = keys[0], keys[1:]
+    x_key = keys[0]
+    # Keys held at one value name no line: only those that vary label the series.
+    rest = [k for k in keys[1:] if len({str(v) for v in summary[k]}) > 1]
     x_all = summary[x_key]
     categorical = not np.issubdtype(np.asarray(x_all).dtype, np.number)
     written = []
