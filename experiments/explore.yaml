@@ -56,12 +56,16 @@ field:                                # two heaters in 15 C water: the right one
 
 sensor: {noise: 0.05, period: 1.0}
 
-estimate: {kernel: rbf, length_scale: 0.4, fit: false, grid: [60, 20], thin: 0.1, max_readings: 400}
+# fit: the kernel's length scale and amplitude refitted (marginal likelihood) at every replan, for
+# every strategy alike. On the 12 fields of sweep-explore.yaml fixed hyperparameters left the
+# ergodic map 2.34x the lawnmower's RMSE (issue 12 allows 2x); fitted, with the variance share
+# below, all five goals of issue 12 held (README, "Online exploration").
+estimate: {kernel: rbf, length_scale: 0.4, fit: true, grid: [60, 20], thin: 0.1, max_readings: 400}
 
-target:                               # the research's winning design (issue 12)
+target:                               # issue 12's design: where the hotspot may be, and the unknown
   kind: argmax
   floor: 0.05
-  variance_share: 0.7
+  variance_share: 0.6                 # 0.5: map 3.5x the lawnmower's; 0.7: localises 0.83x its time
   samples: 256
   smooth: 0.1
 
