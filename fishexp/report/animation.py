@@ -123,6 +123,13 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
         tail.set_data(*zip(*line, strict=True))
         stamp.set_text(f"t = {tk:.1f} s")
 
+    return write_gif(fig, path, [behind, ahead, sweep, body, tail, stamp], frames, update)
+
+
+def write_gif(fig: Any, path: Path, artists: list[Any], frames: Any,
+              update: Any) -> Path:
+    """Draw ``fig`` once, then blit ``artists`` after ``update(k)`` for each frame ``k`` into a
+    GIF at ``path``, written to a temporary file and renamed (never a half-written GIF)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
@@ -130,7 +137,7 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
     writer = _blit_writer()(fps=FPS)
     try:
         writer.setup(fig, tmp, dpi=DPI)
-        writer.setup_blit([behind, ahead, sweep, body, tail, stamp])
+        writer.setup_blit(artists)
         for k in frames:
             update(int(k))
             writer.grab_frame()

@@ -10,15 +10,13 @@ artists onto it. A small frame and at most :data:`MAX_FRAMES` frames keep the fi
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fishexp.report.animation import DPI, FPS, _blit_writer, _fish_shapes
+from fishexp.report.animation import DPI, _fish_shapes, write_gif
 
 MAX_FRAMES = 80
 
@@ -72,21 +70,4 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
         tail.set_data(*zip(*line, strict=True))
         stamp.set_text(f"t = {tk:.0f} s, {int(sel.sum())} readings")
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
-    os.close(fd)
-    writer = _blit_writer()(fps=FPS)
-    try:
-        writer.setup(fig, tmp, dpi=DPI)
-        writer.setup_blit([image, behind, dots, sweep, body, tail, stamp])
-        for k in frames:
-            update(int(k))
-            writer.grab_frame()
-        writer.finish()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return write_gif(fig, path, [image, behind, dots, sweep, body, tail, stamp], frames, update)
