@@ -265,3 +265,18 @@ def ergodic_metric(X: np.ndarray, Y: np.ndarray, phi: np.ndarray, L1: float, L2:
             c = np.sum(w * np.cos(k1 * np.pi * X / L1) * np.cos(k2 * np.pi * Y / L2)) / h
             E += (1 + k1**2 + k2**2) ** -1.5 * (c - phi[k1, k2]) ** 2
     return E
+
+
+# ----------------------------------------------------------------------------- the CLI
+def cli_run(command: str, spec: Path, out: Path, *sets: str) -> Path:
+    """``fishexp COMMAND SPEC --out OUT -q --set ...`` in-process; fails the test unless exit 0."""
+    from typer.testing import CliRunner
+
+    from fishexp.cli import app
+
+    args = [command, str(spec), "--out", str(out), "-q"]
+    for s in sets:
+        args += ["--set", s]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return out

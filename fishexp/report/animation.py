@@ -44,6 +44,19 @@ def _fish_shapes(x: float, y: float, psi: float, a0: float, aa: float, size: flo
     return [nose, left, right], [joint, tip(back)], wedge
 
 
+def fish_artists(ax: Any) -> tuple[Any, Any, Any]:
+    """The fish marker's artists on ``ax``, empty until :func:`_fish_shapes` fills them: the body
+    triangle, the tail's swept wedge (its amplitude) and the tail line (its bias)."""
+    from matplotlib.patches import Polygon
+
+    body = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", zorder=5)
+    sweep = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", alpha=0.35, zorder=4)
+    ax.add_patch(body)
+    ax.add_patch(sweep)
+    tail, = ax.plot([], [], color="tab:orange", lw=2.0, zorder=5)
+    return body, sweep, tail
+
+
 def _blit_writer() -> Any:
     from matplotlib.animation import PillowWriter
     from PIL import Image
@@ -82,7 +95,6 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
     """Draw the animation into ``path`` (written through a temporary file and a rename)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Polygon
 
     L1, L2 = domain
     fig = Figure(figsize=(6.4, max(2.4, 6.4 * L2 / L1 + 0.5)), dpi=DPI, layout="constrained")
@@ -99,11 +111,7 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
     ahead, = ax.plot([], [], "--", color="tab:red", lw=1.4, label="plan ahead")
     behind, = ax.plot([], [], "-", color="tab:blue", lw=1.4, label="closed loop")
     size = 0.035 * math.hypot(L1, L2)
-    body = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", zorder=5)
-    sweep = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", alpha=0.35, zorder=4)
-    ax.add_patch(body)
-    ax.add_patch(sweep)
-    tail, = ax.plot([], [], color="tab:orange", lw=2.0, zorder=5)
+    body, sweep, tail = fish_artists(ax)
     stamp = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9)
     ax.set(xlim=(0, L1), ylim=(0, L2), xlabel="X [m]", ylabel="Y [m]")
     ax.set_aspect("equal")

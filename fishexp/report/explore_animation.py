@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.report.animation import DPI, _fish_shapes, write_gif
+from fishexp.report.animation import DPI, _fish_shapes, fish_artists, write_gif
 
 MAX_FRAMES = 80
 
@@ -28,7 +28,6 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
     """Draw the animation into ``path`` (through a temporary file and a rename)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.patches import Polygon
 
     x, y = maps["x"], maps["y"]
     L1, L2 = float(x[-1]), float(y[-1])
@@ -44,11 +43,7 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
     behind, = ax.plot([], [], "-", color="white", lw=1.0)
     dots, = ax.plot([], [], ".", color="lime", ms=2)
     size = 0.035 * math.hypot(L1, L2)
-    body = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", zorder=5)
-    sweep = Polygon(np.zeros((3, 2)), closed=True, color="tab:orange", alpha=0.35, zorder=4)
-    ax.add_patch(body)
-    ax.add_patch(sweep)
-    tail, = ax.plot([], [], color="tab:orange", lw=2.0, zorder=5)
+    body, sweep, tail = fish_artists(ax)
     stamp = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9, color="white")
     ax.set(xlim=(0, L1), ylim=(0, L2), xlabel="X [m]", ylabel="Y [m]",
            title="estimate (colour) under the truth (contours)")

@@ -18,7 +18,7 @@ from fishexp.config import load_spec
 from fishexp.csvio import read_csv
 from fishexp.exploration.metrics import time_to_localize
 from tests.exploration.short import short_overrides, spec_path
-from tests.helpers import track_reintegration_error
+from tests.helpers import cli_run, track_reintegration_error
 from tests.report.test_report import check_page
 
 runner = CliRunner()
@@ -27,12 +27,7 @@ WALL = {"replan_time_first_s", "replan_time_median_s", "replan_time_max_s", "rea
 
 
 def explore_cli(out: Path, *extra: str) -> Path:
-    args = ["explore", str(spec_path()), "--out", str(out), "-q"]
-    for s in short_overrides(*extra):
-        args += ["--set", s]
-    result = runner.invoke(app, args)
-    assert result.exit_code == 0, result.output
-    return out
+    return cli_run("explore", spec_path(), out, *short_overrides(*extra))
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from fishexp.cli import app
 from fishexp.report.formatting import format_value, metric_rows
-from tests.helpers import EXPERIMENTS
+from tests.helpers import EXPERIMENTS, cli_run
 from tests.sweep.test_sweep import smoke_sweep
 
 runner = CliRunner()
@@ -52,13 +52,7 @@ class Page(HTMLParser):
 
 
 def _run(tmp: Path, name: str, *sets: str) -> Path:
-    out = tmp / name
-    args = ["run", str(EXPERIMENTS / "smoke.yaml"), "--out", str(out), "-q"]
-    for s in sets:
-        args += ["--set", s]
-    result = runner.invoke(app, args)
-    assert result.exit_code == 0, result.output
-    return out
+    return cli_run("run", EXPERIMENTS / "smoke.yaml", tmp / name, *sets)
 
 
 @pytest.fixture(scope="module")
