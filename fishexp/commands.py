@@ -38,13 +38,24 @@ def progress_bar(label: str, quiet: bool, detail: bool = False) -> Iterator[Call
     if detail:
         columns.append(TextColumn("{task.fields[detail]}"))
     columns.append(TimeRemainingColumn())
-    with Progress(*columns, console=Console(stderr=True), transient=not detail) as progress:
-        task = progress.add_task(label, total=None, detail="")
+    progress = Progress(*columns, console=Console(stderr=True), transient=not detail)
+    task = progress.add_task(label, total=None, detail="")
+    started = False
 
-        def update(done: int, total: int, detail: str = "") -> None:
-            progress.update(task, completed=done, total=total, detail=detail)
+    def update(done: int, total: int, detail: str = "") -> None:
+        # Shown from the first update on: input errors raised before any work leave the
+        # terminal untouched (no blank line before the one-line error).
+        nonlocal started
+        if not started:
+            progress.start()
+            started = True
+        progress.update(task, completed=done, total=total, detail=detail)
 
+    try:
         yield update
+    finally:
+        if started:
+            progress.stop()
 
 
 def _iteration_echo(echo: Echo) -> Callable[[dict[str, float]], None]:
