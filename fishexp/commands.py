@@ -32,9 +32,11 @@ def progress_bar(label: str, quiet: bool, detail: bool = False) -> Iterator[Call
         yield lambda *a, **k: None
         return
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    columns: list[Any] = [TextColumn(label), BarColumn(), MofNCompleteColumn()]
+    # escape: a label such as "explore [simulated s]" is text, not rich markup (it vanished).
+    columns: list[Any] = [TextColumn(escape(label)), BarColumn(), MofNCompleteColumn()]
     if detail:
         columns.append(TextColumn("{task.fields[detail]}"))
     columns.append(TimeRemainingColumn())
