@@ -16,6 +16,7 @@ Heading laws that :mod:`fishexp.planning.rollout` closes through the planner's d
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 
@@ -51,6 +52,43 @@ def moments(problem: PlanProblem) -> tuple[np.ndarray, np.ndarray]:
     cov = np.array([[np.sum(rho * dx * dx), np.sum(rho * dx * dy)],
                     [np.sum(rho * dx * dy), np.sum(rho * dy * dy)]])
     return m, cov
+
+
+def peaks(problem: PlanProblem, max_peaks: int, rel_height: float = 0.1, window: int = 5) -> np.ndarray:
+    """Local maxima of the reconstructed density (``(k, 2)``, highest first): grid cells that
+    are the largest in their ``window x window`` neighbourhood and at least ``rel_height`` of the
+    highest; a peak closer than a twentieth of the domain to a higher one is the same peak."""
+    x, y, rho = density_grid(problem)
+    h = window // 2
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(rho, h, constant_values=-1.0),
+                                                   (window, window))
+    cells = np.argwhere((rho >= win.max(axis=(2, 3))) & (rho >= rel_height * rho.max()))
+    cells = cells[np.argsort(-rho[cells[:, 0], cells[:, 1]], kind="stable")]
+    out: list[np.ndarray] = []
+    for i, j in cells:
+        pt = np.array([x[i], y[j]])
+        if all(np.hypot(*(pt - q)) >= 0.05 * min(problem.domain) for q in out):
+            out.append(pt)
+        if len(out) == max_peaks:
+            break
+    return np.array(out).reshape(-1, 2)
+
+
+def tour_paths(
+    problem: PlanProblem, start: np.ndarray, max_peaks: int, max_tours: int
+) -> list[tuple[str, np.ndarray]]:
+    """Polylines from ``start`` through every peak of :func:`peaks` once, one per visiting
+    order, the ``max_tours`` shortest (names ``tour-<order>``, peaks numbered highest first);
+    none when the density has a single peak (the spiral covers that)."""
+    P = peaks(problem, max_peaks)
+    if len(P) < 2:
+        return []
+    tours = []
+    for order in itertools.permutations(range(len(P))):
+        path = np.vstack([start[None, :], P[list(order)]])
+        tours.append((_path_length(path), "tour-" + "".join(map(str, order)), path))
+    tours.sort(key=lambda t: t[0])
+    return [(name, path) for _, name, path in tours[:max_tours]]
 
 
 # --------------------------------------------------------------------------- heading laws

@@ -49,6 +49,10 @@ class GuessOptions:
         Harmonic cut-offs of the coverage (SMC) heading law (``None``: the problem's ``K``).
     spirals, sweeps
         Include the spiral and the two lawnmowers (along both principal axes).
+    tours, max_peaks, tour_thrusts
+        At most ``tours`` peak tours (:func:`fishexp.planning.coverage.tour_paths`: every peak
+        once, the shortest visiting orders) over the ``max_peaks`` highest peaks, swum at each of
+        ``tour_thrusts``; 0: none. (mixture.yaml: at full thrust the tours ranked 31st-37th of 38.)
     lookahead
         Pure-pursuit look-ahead in turning radii (full turn, cruise thrust).
     heading_gain, rate_damping
@@ -67,6 +71,9 @@ class GuessOptions:
     smc_harmonics: tuple[int | None, ...] = (4, 8, None)
     spirals: bool = True
     sweeps: bool = True
+    tours: int = 6
+    max_peaks: int = 4
+    tour_thrusts: tuple[float, ...] = (0.5, 0.25)
     lookahead: float = 2.5
     heading_gain: float = 0.6
     rate_damping: float = 1.5
@@ -85,26 +92,32 @@ class SearchOptions:
         ``(harmonics, iterations, survivors)`` per continuation stage, coarse to fine
         (harmonics capped at the problem's ``K``); the single survivor is then polished at ``K``.
         The stages' iterations count against ``max_iterations`` (at most ``budget_share`` of it).
+        Six survivors, then three: with four, then two, mixture.yaml from a start in its top
+        corner ended at J 0.00178 instead of 0.00141 (physical.yaml: the same plan either way).
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
     rank_by
         Survivors by the ``"full"`` objective (all ``K`` harmonics) or the ``"stage"`` one.
-    samples_per_wavelength, max_coarsen, min_samples
+    samples_per_wavelength, max_turn_per_sample, max_coarsen, min_samples
         Time coarsening of a stage: rates held over ``m`` samples (a power of two dividing
         ``N``, at most ``max_coarsen``, leaving at least ``min_samples`` intervals) while the
         fish at cruise speed covers at most ``1 / samples_per_wavelength`` of the stage's
-        shortest wavelength ``2 min(L1, L2) / K_s`` per coarse sample.
+        shortest wavelength ``2 min(L1, L2) / K_s`` per coarse sample, and turns at most
+        ``max_turn_per_sample`` rad at full turn (so that a coarse plan can still circle a peak:
+        mixture.yaml held rates over 4 s at 4 harmonics, 2.1 rad of heading per sample, and the
+        tours that circle their last peak ranked low).
     structured
         The stages' Newton direction (the ``O(N)`` one at every horizon: a coarse stage may be
         shorter than ``StructuredOptions.min_n``).
     """
 
     min_n: int = 200
-    stages: Stages = ((4, 16, 4), (8, 16, 2), (12, 8, 1), (20, 15, 1))
+    stages: Stages = ((4, 16, 6), (8, 16, 3), (12, 8, 1), (20, 15, 1))
     constant_turns: int = 2
     guesses: GuessOptions = GuessOptions()
     rank_by: Literal["full", "stage"] = "full"
     samples_per_wavelength: float = 4.0
+    max_turn_per_sample: float = 1.1
     max_coarsen: int = 8
     min_samples: int = 60
     budget_share: float = 0.8

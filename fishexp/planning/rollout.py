@@ -95,10 +95,11 @@ def calibrate(sim: _Sim, thrust: float) -> tuple[float, float]:
     return _CAL_CACHE[key]
 
 
-def cruise_speed(problem: PlanProblem, thrust_frac: float, jit: bool) -> float:
-    """Steady speed at zero turn and thrust ``thrust_frac`` of the box."""
+def cruise(problem: PlanProblem, thrust_frac: float, jit: bool) -> tuple[float, float]:
+    """``(|omega_max|, speed)`` at thrust ``thrust_frac`` of the box (see :func:`calibrate`)."""
     sim = _Sim(problem, jit)
-    return calibrate(sim, sim.thrust(thrust_frac))[1]
+    om, speed = calibrate(sim, sim.thrust(thrust_frac))
+    return abs(om), speed
 
 
 def steer_many(
@@ -168,6 +169,9 @@ def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool) -> list[
         if options.sweeps:
             paths += [(f"sweep{ax}-{tag}", coverage.sweep_path(problem, length, start, ax, 2.5 * radius))
                       for ax in (0, 1)]
+        if options.tours > 0 and th in options.tour_thrusts:
+            paths += [(f"{name}-{tag}", path) for name, path in
+                      coverage.tour_paths(problem, start, options.max_peaks, options.tours)]
         for name, path in paths:
             names.append(name)
             laws.append((coverage.pursuit_heading(coverage.resample(path, 0.05 * la), la), th, 0.0))

@@ -4,12 +4,14 @@ Long plans have many local minima (a slow, short path circling the peak is one).
 polishes at the problem's ``K``, this module
 
 1. makes candidate initial guesses: the PDF-shaped ones of :mod:`fishexp.planning.rollout`
-   plus the best few constant-turn guesses of :mod:`fishexp.planning.guesses`;
+   (coverage laws, spiral, lawnmowers, and on a density with several peaks the tours of its
+   peaks) plus the best few constant-turn guesses of :mod:`fishexp.planning.guesses`;
 2. runs a coarse-to-fine continuation with successive halving: stage ``s`` optimises every
    surviving candidate for a few PTO iterations on the same problem with only harmonics
    ``0..K_s`` (the same ``phi_k``, ``Lambda_k`` truncated: a smoother landscape, a Hessian of
-   rank ``(K_s+1)^2``) and, where the wavelength allows, rates held over several samples
-   (:func:`coarsen_factor`), then keeps the best ``survivors`` by the *full* objective;
+   rank ``(K_s+1)^2``) and, where the wavelength and the fish's turning allow, rates held over
+   several samples (:func:`coarsen_factor`), then keeps the best ``survivors`` by the *full*
+   objective;
 3. hands the winner (on the problem's grid) to the caller's polish at ``K``.
 
 What it did is a :class:`SearchReport`: the winning guess's name and one entry per stage
@@ -128,11 +130,16 @@ def stage_problem(problem: PlanProblem, harmonics: int, coarsen: int = 1) -> Pla
     return dataclasses.replace(problem, **changes) if changes else problem
 
 
-def coarsen_factor(problem: PlanProblem, harmonics: int, speed: float, options: SearchOptions) -> int:
-    """The time coarsening ``m`` of a stage at ``harmonics`` (see :class:`SearchOptions`)."""
+def coarsen_factor(
+    problem: PlanProblem, harmonics: int, speed: float, options: SearchOptions, turn_rate: float = 0.0
+) -> int:
+    """The time coarsening ``m`` of a stage at ``harmonics`` (see :class:`SearchOptions`);
+    ``speed`` and ``turn_rate`` (rad/s, full turn) at the cruise thrust."""
     n = problem.n_intervals
     wavelength = 2.0 * min(problem.domain) / max(min(harmonics, problem.basis.K), 1)
     dt_max = wavelength / options.samples_per_wavelength / max(speed, 1e-9)
+    if turn_rate > 0:
+        dt_max = min(dt_max, options.max_turn_per_sample / turn_rate)
     m = 1
     while (2 * m <= options.max_coarsen and n % (2 * m) == 0 and n // (2 * m) >= options.min_samples
            and problem.dt * 2 * m <= dt_max):
@@ -195,7 +202,7 @@ def global_search(
     compile_s = ctx_full.compile_time_s
     cands = rollout.pdf_guesses(problem, sopts.guesses, options.jit)
     cands += constant_turn_guesses(problem, ctx_full.hz, sopts.constant_turns)
-    speed = rollout.cruise_speed(problem, max(sopts.guesses.thrusts), options.jit)
+    turn_rate, speed = rollout.cruise(problem, max(sopts.guesses.thrusts), options.jit)
     pool: list[dict[str, Any]] = []
     for g in cands:
         J = objective_parts(problem, g.z, g.w).objective
@@ -212,7 +219,7 @@ def global_search(
     stage_options = dataclasses.replace(options, structured=sopts.structured)
     for Ks, iters, keep in sopts.stages:
         iters = max(1, int(iters * shrink))
-        m = coarsen_factor(problem, Ks, speed, sopts)
+        m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)
         sp = stage_problem(problem, Ks, m)
         ctx = new_context(sp, stage_options)
         compile_s += ctx.compile_time_s

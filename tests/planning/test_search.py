@@ -86,3 +86,62 @@ def test_short_horizons_and_user_guesses_do_not_search() -> None:
     assert not search.use_search(p2, replace(opts2, initial_rates=np.zeros((200, 2))))
     r = solve(p2, replace(opts2, initial_rates=np.zeros((200, 2)), max_iterations=2))
     assert "initial_guess" not in plan_metrics(p2, r)
+
+
+def mixture(*overrides: str):
+    spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml", list(overrides))
+    return build.plan_problem(spec), build.plan_options(spec)
+
+
+def test_the_peaks_of_a_mixture_are_its_components_highest_first() -> None:
+    from fishexp.planning import coverage
+
+    p, _ = mixture()
+    P = coverage.peaks(p, 4)
+    means = np.array([[0.9, 0.9], [2.1, 1.3], [1.4, 2.3]])  # mixture.yaml, by peak density
+    assert P.shape == (3, 2)
+    np.testing.assert_allclose(P, means, atol=0.1)
+
+
+def test_tours_visit_every_peak_once_and_a_single_peak_has_none() -> None:
+    from fishexp.planning import coverage
+
+    p, _ = mixture()
+    start = p.z0[3:5]
+    tours = coverage.tour_paths(p, start, 4, 6)
+    assert len(tours) == 6 and len({name for name, _ in tours}) == 6
+    P = coverage.peaks(p, 4)
+    for name, path in tours:
+        np.testing.assert_array_equal(path[0], start)
+        order = [int(c) for c in name.removeprefix("tour-")]
+        assert sorted(order) == [0, 1, 2]
+        np.testing.assert_array_equal(path[1:], P[order])
+    lengths = [float(np.sum(np.hypot(*np.diff(path, axis=0).T))) for _, path in tours]
+    assert lengths == sorted(lengths)
+    assert len(coverage.tour_paths(p, start, 4, 2)) == 2
+    q, _ = physical("plan.horizon=100")
+    assert coverage.tour_paths(q, q.z0[3:5], 4, 6) == []
+    assert not any(g.name.startswith("tour") for g in pdf_guesses(q, GuessOptions(), True))
+
+
+def test_a_coarse_stage_still_resolves_the_fish_turning_circle() -> None:
+    from fishexp.planning import rollout
+    from fishexp.planning.options import SearchOptions
+
+    p, _ = mixture()
+    so = SearchOptions()
+    turn, speed = rollout.cruise(p, max(so.guesses.thrusts), True)
+    m_free = search.coarsen_factor(p, 4, speed, so)
+    m = search.coarsen_factor(p, 4, speed, so, turn)
+    assert m < m_free  # mixture.yaml: held over 4 s (2.1 rad a sample) without the turn cap
+    assert p.dt * m * turn <= so.max_turn_per_sample
+
+
+def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture() -> None:
+    # mixture.yaml (N = 1200): without the tours the search's best was a coverage law at J 0.0018.
+    p, opts = mixture()
+    r = solve(p, opts)
+    m = plan_metrics(p, r)
+    assert m["initial_guess"].startswith("tour-")
+    assert r.objective < 0.0015
+    assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
