@@ -298,6 +298,27 @@ def full_plan_rss(spec: str, overrides: list[str], log: Any = print) -> dict[str
     return res
 
 
+def reference_order(G: list[Any]) -> list[Any]:
+    """The reference's starts, round-robin over the guess families (coverage law, spiral,
+    lawnmowers, peak tours, constant turns) and, within a family, over the cruise thrusts, so
+    that a short list spans them all."""
+    families: dict[str, dict[str, list[Any]]] = {}
+    for g in G:
+        fam = "constant" if g.name.startswith("constant") else g.name.split("-")[0].rstrip("01")
+        thrust = g.name.rsplit("-", 1)[-1] if fam != "constant" else ""
+        families.setdefault(fam, {}).setdefault(thrust, []).append(g)
+    queues = []
+    for by_thrust in families.values():
+        q, lists = [], list(by_thrust.values())
+        for k in range(max(len(lst) for lst in lists)):
+            q += [lst[k] for lst in lists if k < len(lst)]
+        queues.append(q)
+    order = []
+    for k in range(max(len(q) for q in queues)):
+        order += [q[k] for q in queues if k < len(q)]
+    return order
+
+
 def bench_reference(name: str, spec_path: Path, starts: int, wall_cap_s: float, log: Any = print,
                     polish: bool = True) -> dict[str, Any]:
     """The direct (lifted IPOPT) multi-start reference: IPOPT from ``starts`` PDF-shaped and
@@ -312,19 +333,7 @@ def bench_reference(name: str, spec_path: Path, starts: int, wall_cap_s: float, 
     problem = problem_for(spec_path)
     hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps, problem.n_intervals, True)
     G = pdf_guesses(problem, GuessOptions(), True) + search.constant_turn_guesses(problem, hz, 2)
-    # Interleaved over cruise thrusts and patterns, so that a short list spans both.
-    by_tag: dict[str, list[Any]] = {}
-    for g in G:
-        by_tag.setdefault(g.name.rsplit("-", 1)[-1] if "-t" in g.name else "ct", []).append(g)
-    tags = [t for t in by_tag if t != "ct"]
-    n_pat = max(len(by_tag[t]) for t in tags)
-    order = []
-    for rnd in range(n_pat):  # round rnd: thrust t takes pattern (rnd + 2 t) mod n_pat
-        for t, tag in enumerate(tags):
-            j = (rnd + 2 * t) % n_pat
-            if j < len(by_tag[tag]):
-                order.append(by_tag[tag][j])
-    order += [g for g in G if all(g is not o for o in order)]
+    order = reference_order(G)
     base = options_for(problem, "direct", "", None)
     opts = dataclasses.replace(base, lifted=dataclasses.replace(base.lifted, max_wall_s=wall_cap_s))
     t0 = time.perf_counter()
