@@ -154,24 +154,25 @@ def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool) -> list[
     laws: list[Law] = []
     sim = _Sim(problem, jit)
     start = problem.z0[3:5].copy()
-    for th in options.thrusts:
+    tours = coverage.tour_paths(problem, start, options.max_peaks, options.tours) if options.tours > 0 else []
+    for th in dict.fromkeys([*options.thrusts, *options.tour_thrusts]):  # ordered union
         tag = f"t{round(100 * th)}"
         om, speed = calibrate(sim, sim.thrust(th))
         radius = speed / abs(om)  # turning radius at full turn
-        for Kh in options.smc_harmonics:
-            names.append(f"smc-k{problem.basis.K if Kh is None else Kh}-{tag}")
-            laws.append((coverage.smc_heading(problem, Kh), th, options.heading_filter))
         length = 0.9 * speed * problem.horizon
         la = options.lookahead * radius
         paths = []
-        if options.spirals:
-            paths.append((f"spiral-{tag}", coverage.spiral_path(problem, length, start)))
-        if options.sweeps:
-            paths += [(f"sweep{ax}-{tag}", coverage.sweep_path(problem, length, start, ax, 2.5 * radius))
-                      for ax in (0, 1)]
-        if options.tours > 0 and th in options.tour_thrusts:
-            paths += [(f"{name}-{tag}", path) for name, path in
-                      coverage.tour_paths(problem, start, options.max_peaks, options.tours)]
+        if th in options.thrusts:
+            for Kh in options.smc_harmonics:
+                names.append(f"smc-k{problem.basis.K if Kh is None else Kh}-{tag}")
+                laws.append((coverage.smc_heading(problem, Kh), th, options.heading_filter))
+            if options.spirals:
+                paths.append((f"spiral-{tag}", coverage.spiral_path(problem, length, start)))
+            if options.sweeps:
+                paths += [(f"sweep{ax}-{tag}", coverage.sweep_path(problem, length, start, ax, 2.5 * radius))
+                          for ax in (0, 1)]
+        if th in options.tour_thrusts:
+            paths += [(f"{name}-{tag}", path) for name, path in tours]
         for name, path in paths:
             names.append(name)
             laws.append((coverage.pursuit_heading(coverage.resample(path, 0.05 * la), la), th, 0.0))

@@ -119,6 +119,10 @@ def test_tours_visit_every_peak_once_and_a_single_peak_has_none() -> None:
     lengths = [float(np.sum(np.hypot(*np.diff(path, axis=0).T))) for _, path in tours]
     assert lengths == sorted(lengths)
     assert len(coverage.tour_paths(p, start, 4, 2)) == 2
+    # Tour thrusts are their own: a tour thrust outside `thrusts` adds tours only.
+    names = {g.name for g in pdf_guesses(p, GuessOptions(thrusts=(1.0,), tour_thrusts=(0.4,)), True)}
+    assert {n for n in names if n.endswith("-t40")} == {f"{name}-t40" for name, _ in tours}
+    assert not any(n.startswith("tour") and n.endswith("-t100") for n in names)
     q, _ = physical("plan.horizon=100")
     assert coverage.tour_paths(q, q.z0[3:5], 4, 6) == []
     assert not any(g.name.startswith("tour") for g in pdf_guesses(q, GuessOptions(), True))
