@@ -56,13 +56,18 @@ def moments(problem: PlanProblem) -> tuple[np.ndarray, np.ndarray]:
 
 def peaks(problem: PlanProblem, max_peaks: int, rel_height: float = 0.1, window: int = 5) -> np.ndarray:
     """Local maxima of the reconstructed density (``(k, 2)``, highest first): grid cells that
-    are the largest in their ``window x window`` neighbourhood and at least ``rel_height`` of the
-    highest; a peak closer than a twentieth of the domain to a higher one is the same peak."""
+    are the largest in their ``window x window`` neighbourhood, at least ``rel_height`` of the
+    highest and above the lowest cell of that neighbourhood by ``rel_height`` of the density's
+    range (a plateau, e.g. a uniform density, has no peak); a peak closer than a twentieth of
+    the domain to a higher one is the same peak."""
     x, y, rho = density_grid(problem)
     h = window // 2
-    win = np.lib.stride_tricks.sliding_window_view(np.pad(rho, h, constant_values=-1.0),
-                                                   (window, window))
-    cells = np.argwhere((rho >= win.max(axis=(2, 3))) & (rho >= rel_height * rho.max()))
+    view = np.lib.stride_tricks.sliding_window_view
+    top = view(np.pad(rho, h, constant_values=-1.0), (window, window)).max(axis=(2, 3))
+    low = view(np.pad(rho, h, mode="edge"), (window, window)).min(axis=(2, 3))
+    span = float(rho.max() - rho.min())
+    cells = np.argwhere((rho >= top) & (rho >= rel_height * rho.max())
+                        & (rho - low > rel_height * span))
     cells = cells[np.argsort(-rho[cells[:, 0], cells[:, 1]], kind="stable")]
     out: list[np.ndarray] = []
     for i, j in cells:

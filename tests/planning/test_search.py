@@ -125,6 +125,12 @@ def test_tours_visit_every_peak_once_and_a_single_peak_has_none() -> None:
     assert not any(n.startswith("tour") and n.endswith("-t100") for n in names)
     q, _ = physical("plan.horizon=100")
     assert coverage.tour_paths(q, q.z0[3:5], 4, 6) == []
+    assert len(coverage.peaks(q, 4)) == 1
+    from dataclasses import replace
+
+    flat = np.zeros_like(q.phi)
+    flat[0, 0] = q.phi[0, 0]  # the uniform density's coefficients
+    assert len(coverage.peaks(replace(q, phi=flat), 4)) == 0  # a plateau is not a peak
     assert not any(g.name.startswith("tour") for g in pdf_guesses(q, GuessOptions(), True))
 
 
