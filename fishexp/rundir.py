@@ -212,7 +212,13 @@ class RunDirectory:
             message = str(exc) or type(exc).__name__
             self.finish("failed", f"{type(exc).__name__}: {message}", before_finish)
             raise
-        self.finish("ok", before=before_finish)
+        try:
+            self.finish("ok", before=before_finish)
+        except KeyboardInterrupt:
+            # Ctrl-C while the report of a finished run is written (a sweep's pooled case
+            # stayed "running" that way): the run did not end ok.
+            self.finish("interrupted", "interrupted (Ctrl-C)")
+            raise
 
 
 def read_run_status(path: Path) -> str | None:

@@ -77,3 +77,15 @@ def test_an_interrupted_block_says_interrupted_not_failed(tmp_path: Path) -> Non
     with pytest.raises(KeyboardInterrupt), run.running("run", [], seed=0):
         raise KeyboardInterrupt
     assert read_run_status(run.path) == "interrupted"
+
+
+def test_ctrl_c_while_the_report_of_a_finished_run_is_written_says_interrupted(tmp_path: Path) -> None:
+    # The report is written just before "ok"; a Ctrl-C there left a sweep case "running".
+    run = RunDirectory.create("x", tmp_path / "r")
+
+    def report(info: dict) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt), run.running("run", [], seed=0, before_finish=report):
+        pass
+    assert read_run_status(run.path) == "interrupted"
