@@ -45,7 +45,7 @@ def _fish_shapes(x: float, y: float, psi: float, a0: float, aa: float, size: flo
 
 
 def fish_artists(ax: Any) -> tuple[Any, Any, Any]:
-    """The fish marker's artists on ``ax``, empty until :func:`_fish_shapes` fills them: the body
+    """The fish marker's artists on ``ax``, empty until :func:`place_fish` fills them: the body
     triangle, the tail's swept wedge (its amplitude) and the tail line (its bias)."""
     from matplotlib.patches import Polygon
 
@@ -55,6 +55,22 @@ def fish_artists(ax: Any) -> tuple[Any, Any, Any]:
     ax.add_patch(sweep)
     tail, = ax.plot([], [], color="tab:orange", lw=2.0, zorder=5)
     return body, sweep, tail
+
+
+def place_fish(artists: tuple[Any, Any, Any], data: Mapping[str, np.ndarray], k: int, size: float) -> None:
+    """Move the fish marker of :func:`fish_artists` to sample ``k`` of ``data`` (columns ``X``,
+    ``Y``, ``psi``, ``alpha0``, ``alpha_a``)."""
+    body, sweep, tail = artists
+    tri, line, wedge = _fish_shapes(data["X"][k], data["Y"][k], data["psi"][k],
+                                    data["alpha0"][k], data["alpha_a"][k], size)
+    body.set_xy(tri)
+    sweep.set_xy(wedge)
+    tail.set_data(*zip(*line, strict=True))
+
+
+def frame_indices(n: int, max_frames: int) -> np.ndarray:
+    """At most ``max_frames`` sample indices spread evenly over ``n`` samples, first and last kept."""
+    return np.unique(np.linspace(0, n - 1, min(max_frames, n)).round().astype(int))
 
 
 def _blit_writer() -> Any:
@@ -111,12 +127,12 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
     ahead, = ax.plot([], [], "--", color="tab:red", lw=1.4, label="plan ahead")
     behind, = ax.plot([], [], "-", color="tab:blue", lw=1.4, label="closed loop")
     size = 0.035 * math.hypot(L1, L2)
-    body, sweep, tail = fish_artists(ax)
+    fish = fish_artists(ax)
     stamp = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9)
     ax.set(xlim=(0, L1), ylim=(0, L2), xlabel="X [m]", ylabel="Y [m]")
     ax.set_aspect("equal")
     ax.legend(loc="upper right", fontsize=8)
-    frames = np.unique(np.linspace(0, len(t) - 1, min(MAX_FRAMES, len(t))).round().astype(int))
+    frames = frame_indices(len(t), MAX_FRAMES)
     lookahead = 0.2 * (ref_t[-1] - ref_t[0])
 
     def update(k: int) -> None:
@@ -124,13 +140,10 @@ def write_tracking_animation(path: Path, plan: Columns | None, track: Columns,
         behind.set_data(track["X"][: k + 1], track["Y"][: k + 1])
         sel = (ref_t >= tk) & (ref_t <= tk + lookahead)
         ahead.set_data(ref_x[sel], ref_y[sel])
-        tri, line, wedge = _fish_shapes(track["X"][k], track["Y"][k], track["psi"][k],
-                                        track["alpha0"][k], track["alpha_a"][k], size)
-        body.set_xy(tri)
-        sweep.set_xy(wedge)
-        tail.set_data(*zip(*line, strict=True))
+        place_fish(fish, track, k, size)
         stamp.set_text(f"t = {tk:.1f} s")
 
+    body, sweep, tail = fish
     return write_gif(fig, path, [behind, ahead, sweep, body, tail, stamp], frames, update)
 
 

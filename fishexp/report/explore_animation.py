@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.report.animation import DPI, _fish_shapes, fish_artists, write_gif
+from fishexp.report.animation import DPI, fish_artists, frame_indices, place_fish, write_gif
 
 MAX_FRAMES = 80
 
@@ -43,12 +43,12 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
     behind, = ax.plot([], [], "-", color="white", lw=1.0)
     dots, = ax.plot([], [], ".", color="lime", ms=2)
     size = 0.035 * math.hypot(L1, L2)
-    body, sweep, tail = fish_artists(ax)
+    fish = fish_artists(ax)
     stamp = ax.text(0.01, 0.98, "", transform=ax.transAxes, va="top", fontsize=9, color="white")
     ax.set(xlim=(0, L1), ylim=(0, L2), xlabel="X [m]", ylabel="Y [m]",
            title="estimate (colour) under the truth (contours)")
     t = explore["t"]
-    frames = np.unique(np.linspace(0, len(t) - 1, min(MAX_FRAMES, len(t))).round().astype(int))
+    frames = frame_indices(len(t), MAX_FRAMES)
     t_maps = np.asarray(maps["t"])
 
     def update(k: int) -> None:
@@ -58,11 +58,8 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
         behind.set_data(explore["X"][: k + 1], explore["Y"][: k + 1])
         sel = readings["t"] <= tk + 1e-9
         dots.set_data(readings["X"][sel], readings["Y"][sel])
-        tri, line, wedge = _fish_shapes(explore["X"][k], explore["Y"][k], explore["psi"][k],
-                                        explore["alpha0"][k], explore["alpha_a"][k], size)
-        body.set_xy(tri)
-        sweep.set_xy(wedge)
-        tail.set_data(*zip(*line, strict=True))
+        place_fish(fish, explore, k, size)
         stamp.set_text(f"t = {tk:.0f} s, {int(sel.sum())} readings")
 
+    body, sweep, tail = fish
     return write_gif(fig, path, [image, behind, dots, sweep, body, tail, stamp], frames, update)
