@@ -229,15 +229,19 @@ def paper_alpha(duration: float = 2.0, solver: str = "ipopt", **kw: Any) -> Case
 
 # ----------------------------------------------------------------------------- SPEC §3 again
 def gaussian_phi(spec, K: int) -> np.ndarray:
-    """phi_k of the spec's Gaussian by brute-force quadrature on a fine grid."""
+    """phi_k of the spec's Gaussian (or Gaussian mixture) by brute-force quadrature on a fine grid."""
     L1, L2 = spec.domain.size
     x = np.linspace(0, L1, 1201)
-    y = np.linspace(0, L2, 401)
+    y = np.linspace(0, L2, 1201 if spec.pdf.kind == "mixture" else 401)
     gx, gy = np.meshgrid(x, y, indexing="ij")
-    mean = np.array(spec.pdf.mean)
-    inv = np.linalg.inv(np.array(spec.pdf.cov))
-    d = np.stack([gx - mean[0], gy - mean[1]], -1)
-    dens = np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, inv, d))
+    parts = ([(c.weight, c.mean, c.cov) for c in spec.pdf.components] if spec.pdf.kind == "mixture"
+             else [(1.0, spec.pdf.mean, spec.pdf.cov)])
+    dens = np.zeros_like(gx)
+    for weight, mean, cov in parts:
+        mean, cov = np.array(mean), np.array(cov)
+        d = np.stack([gx - mean[0], gy - mean[1]], -1)
+        g = np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, np.linalg.inv(cov), d))
+        dens += weight * g / (2 * math.pi * math.sqrt(np.linalg.det(cov)))
     wx = np.full(x.size, x[1] - x[0])
     wx[[0, -1]] /= 2
     wy = np.full(y.size, y[1] - y[0])

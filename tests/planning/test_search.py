@@ -147,11 +147,24 @@ def test_a_coarse_stage_still_resolves_the_fish_turning_circle() -> None:
     assert p.dt * m * turn <= so.max_turn_per_sample
 
 
-def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture() -> None:
+def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     # mixture.yaml (N = 1200): without the tours the search's best was a coverage law at J 0.0018.
-    p, opts = mixture()
-    r = solve(p, opts)
-    m = plan_metrics(p, r)
+    import json
+
+    from fishexp.csvio import read_csv
+    from tests.helpers import cli_run, ergodic_metric, gaussian_phi, plan_reintegration_error
+
+    spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml")
+    out = cli_run("plan", EXPERIMENTS / "mixture.yaml", tmp_path / "run")
+    m = json.loads((out / "metrics.json").read_text())["plan"]
     assert m["initial_guess"].startswith("tour-")
-    assert r.objective < 0.0015
+    assert m["objective"] < 0.0015
+    # The written plan, checked independently: E from the mixture by quadrature, every row
+    # re-integrated, boxes and domain.
+    plan = read_csv(out / "plan.csv")
+    L1, L2 = spec.domain.size
+    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
+    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
+    assert plan_reintegration_error(plan, spec) < 5e-4
     assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
+    assert plan["X"].min() >= 0 and plan["X"].max() <= L1 and plan["Y"].min() >= 0 and plan["Y"].max() <= L2
