@@ -22,7 +22,7 @@ per-interval CasADi functions: CasADi's sparsity colouring cannot compress the d
 every piece is ``O(N (K+1)^2)`` to build and evaluate.
 
 Entry points: :func:`solve_lifted` (IPOPT from a given initial guess; by default on long horizons
-from the winner of PTO's global search, on short ones from each of PTO's multi-start candidates,
+from PTO's plan (its global search and polish), on short ones from each of PTO's multi-start candidates,
 the best kept) and :func:`multi_start` (several initial guesses, the best feasible kept).
 """
 
@@ -268,14 +268,21 @@ def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
 def _default_start(
     problem: PlanProblem, options: DirectOptions, hz: Any
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any], float]:
-    """The user's rates, else on long horizons the winner of PTO's global search (the basin PTO
-    polishes), else PTO's lowest-J candidate; with the search's metrics and compile time."""
+    """The user's rates, else on long horizons PTO's own plan (its global search, then its
+    polish), else PTO's lowest-J candidate; with PTO's metrics (``start_objective``: PTO's J)
+    and compile time.
+
+    Why the polished plan and not the search's winner: IPOPT from it found better plans in less
+    time (mixture.yaml: J 0.000931 in 156 s against 0.000962 in 289 s from the winner;
+    physical.yaml: 0.000653 in 68 s against 0.000713 in 56 s; benchmarks/README)."""
     from fishexp.planning import pto, search
 
     pto_options = _pto_options(options)
     if options.initial_rates is None and search.use_search(problem, pto_options):
-        zs, ws, report = pto.search_start(problem, pto_options)
-        return zs, ws, report.metrics(), report.compile_time_s
+        r = pto.solve_pto(problem, pto_options)
+        found = {**r.info, "start_method": r.method, "start_objective": r.objective,
+                 "start_iterations": r.iterations, "start_time_s": r.solve_time_s}
+        return r.z, r.w, found, r.compile_time_s
     z, w = initial_guess(problem, options.initial_rates, hz)
     return z, w, {}, 0.0
 
@@ -332,9 +339,9 @@ def _solve_one(
     t0 = time.perf_counter()
     info: dict[str, Any] = {"direct_formulation": "lifted"}
     if initial is None:
-        z_init, w_init, found, search_compile_s = _default_start(problem, options, hz)
+        z_init, w_init, found, start_compile_s = _default_start(problem, options, hz)
         info.update(found)
-        compile_s += search_compile_s
+        compile_s += start_compile_s
     else:
         z_init, w_init = (np.asarray(a, float) for a in initial)
     b = problem.bounds

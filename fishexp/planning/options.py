@@ -284,8 +284,8 @@ class DirectOptions:
     linear in ``N``; IPOPT settings in ``lifted``) or ``"dense"`` (the plain transcription,
     whose build grows like ``N^3.6``). ``tolerance`` is the dense IPOPT's ``tol`` (clipped to
     ``[1e-10, 1e-6]``); ``jit`` compiles the shared step function as for PTO;
-    ``initial_rates`` as for PTO (default: PTO's lowest-J guess; lifted: on long horizons the
-    winner of PTO's global search, on short ones IPOPT from each of PTO's multi-start
+    ``initial_rates`` as for PTO (default: PTO's lowest-J guess; lifted: on long horizons
+    PTO's plan (global search and polish), on short ones IPOPT from each of PTO's multi-start
     candidates, ``starts`` of them as ``PtoOptions.starts``, the best feasible plan kept: from
     the lowest-J guess alone IPOPT stopped at a stationary point with J 0.245 on paper.yaml,
     18x newton's, while the best of 8 starts reached 0.01281).

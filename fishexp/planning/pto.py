@@ -248,7 +248,7 @@ def solve_pto(
     With the ``newton`` metric and no user guess, the descent starts from the candidate guesses
     and keeps the best ones after a few iterations (``options.multi_start``); the returned
     history is that of the winning start. On long horizons the start is the winner of the
-    global search (:func:`search_start`), recorded in the solution's ``info``.
+    global search (:func:`fishexp.planning.search.global_search`), recorded in the solution's ``info``.
     """
     from fishexp.planning.blas import single_thread
 
@@ -290,17 +290,6 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
             ok = [r for r in runs if r.error is None] or runs
             runs = sorted(ok, key=lambda r: r.objective)[:keep]
     return _polish(ctx, runs[0], callback, t0, build_time, None)
-
-
-def search_start(
-    problem: PlanProblem, options: PtoOptions
-) -> tuple[np.ndarray, np.ndarray, search.SearchReport]:
-    """The global search's winner ``(z, w)`` (not polished) and its report (e.g. a start for
-    ``direct``): with one BLAS thread, as inside :func:`solve_pto`, so it is the same winner."""
-    from fishexp.planning.blas import single_thread
-
-    with single_thread():
-        return search.global_search(problem, options, _Context, _Run)
 
 
 def _polish(

@@ -93,3 +93,17 @@ def test_direct_on_a_short_horizon_keeps_the_best_of_ptos_starts() -> None:
     assert result.objective == pytest.approx(min(r["objective"] for r in records), rel=1e-9)
     single = solve(p, replace(opts, starts=1))
     assert "direct_starts" not in single.info and result.objective <= single.objective
+
+
+def test_direct_on_a_long_horizon_starts_from_the_default_planners_plan() -> None:
+    """On long horizons direct starts IPOPT from PTO's own plan (search and polish), so it is
+    never worse than the default planner from the same initial state, and says where it began."""
+    p, opts = physical("plan.horizon=100", "plan.harmonics=10")  # N = 200: the search is on
+    pto = solve(p, build.plan_options(fishexp.load_spec(
+        EXPERIMENTS / "physical.yaml", ["plan.horizon=100", "plan.harmonics=10"])))
+    direct = solve(p, opts)
+    m = plan_metrics(p, direct)
+    assert m["start_method"] == "pto-newton" and m["initial_guess"] == pto.info["initial_guess"]
+    assert m["start_objective"] == pytest.approx(pto.objective, rel=1e-9)
+    assert direct.converged and m["max_gap"] < 1e-6
+    assert direct.objective <= pto.objective
