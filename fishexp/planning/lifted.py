@@ -272,9 +272,10 @@ def _default_start(
     polish), else PTO's lowest-J candidate; with PTO's metrics (``start_objective``: PTO's J)
     and compile time.
 
-    Why the polished plan and not the search's winner: IPOPT from it found better plans in less
-    time (mixture.yaml: J 0.000931 in 156 s against 0.000962 in 289 s from the winner;
-    physical.yaml: 0.000653 in 68 s against 0.000713 in 56 s; benchmarks/README)."""
+    Why the polished plan and not the search's winner: IPOPT from it found better plans
+    (``fishexp plan --set plan.method=direct``, PTO's time included: mixture.yaml J 0.000931 in
+    180 s against 0.000962 in 289 s from the winner; physical.yaml 0.000653 in 85 s against
+    0.000713 in 56 s; README "Long-horizon planning")."""
     from fishexp.planning import pto, search
 
     pto_options = _pto_options(options)
