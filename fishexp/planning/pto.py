@@ -186,6 +186,9 @@ class _Run:
         ctx, problem, opts = self.ctx, self.ctx.problem, self.ctx.options
         z, w, parts = self.z, self.w, self.parts
         it = len(self.history)
+        # A search candidate regridded from a diverged coarse roll-out can arrive non-finite:
+        # that ends this run (the search ranks it last), it is not a ValueError for the user.
+        check_finite("pto trajectory", z, w)
         A, B = ctx.hz.linearize(z, w)
         newton, scaled = ctx.newton, ctx.scaled
         d = derivatives(problem, z, w, hessian=newton or scaled)

@@ -255,3 +255,18 @@ def test_lower_inverse() -> None:
         Li = lower_inverse(L)
         np.testing.assert_allclose(Li @ L, np.eye(n), atol=1e-12)
         assert np.all(np.triu(Li, 1) == 0.0)
+
+
+def test_a_descent_from_a_non_finite_trajectory_ends_with_a_planning_error() -> None:
+    """The global search hands regridded candidates to PTO runs; one whose coarse roll-out
+    diverged must end its run with a PlanningError (ranked last), not raise a ValueError."""
+    from fishexp.planning import pto as pto_module
+
+    p = paper_like()
+    ctx = pto_module._Context(p, pto())
+    z = np.tile(p.z0, (p.n_intervals + 1, 1))
+    z[5:, 3] = np.nan
+    run = pto_module._Run(ctx, z, np.zeros((p.n_intervals, 2)))
+    run.iterate()
+    assert run.done is not None and isinstance(run.error, PlanningError)
+    assert "non-finite" in str(run.error) and not np.isfinite(run.objective)
