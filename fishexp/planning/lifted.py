@@ -22,8 +22,9 @@ per-interval CasADi functions: CasADi's sparsity colouring cannot compress the d
 every piece is ``O(N (K+1)^2)`` to build and evaluate.
 
 Entry points: :func:`solve_lifted` (IPOPT from a given initial guess; by default on long horizons
-from PTO's plan (its global search and polish), on short ones from each of PTO's multi-start candidates,
-the best kept) and :func:`multi_start` (several initial guesses, the best feasible kept).
+from PTO's plan, its global search and polish; on short ones from each of PTO's multi-start
+candidates, the best kept) and :func:`multi_start` (several initial guesses, the best feasible
+kept).
 """
 
 from __future__ import annotations

@@ -251,7 +251,7 @@ def solve_pto(
     With the ``newton`` metric and no user guess, the descent starts from the candidate guesses
     and keeps the best ones after a few iterations (``options.multi_start``); the returned
     history is that of the winning start. On long horizons the start is the winner of the
-    global search (:func:`fishexp.planning.search.global_search`), recorded in the solution's ``info``.
+    global search (:func:`fishexp.planning.search.global_search`), recorded in ``info``.
     """
     from fishexp.planning.blas import single_thread
 
