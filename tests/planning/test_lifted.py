@@ -96,14 +96,27 @@ def test_direct_on_a_short_horizon_keeps_the_best_of_ptos_starts() -> None:
 
 
 def test_direct_on_a_long_horizon_starts_from_the_default_planners_plan() -> None:
-    """On long horizons direct starts IPOPT from PTO's own plan (search and polish), so it is
-    never worse than the default planner from the same initial state, and says where it began."""
-    p, opts = physical("plan.horizon=100", "plan.harmonics=10")  # N = 200: the search is on
-    pto = solve(p, build.plan_options(fishexp.load_spec(
-        EXPERIMENTS / "physical.yaml", ["plan.horizon=100", "plan.harmonics=10"])))
+    """On long horizons direct starts IPOPT from PTO's own plan (search and polish) and says
+    where it began; here it improves on it, and its plan holds the independent checks."""
+    from fishexp.results import plan_columns
+    from tests.helpers import ergodic_metric, gaussian_phi, plan_reintegration_error
+
+    overrides = ["plan.horizon=100", "plan.harmonics=10"]  # N = 200: the search is on
+    p, opts = physical(*overrides)
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", overrides)
+    pto = solve(p, build.plan_options(spec))
     direct = solve(p, opts)
     m = plan_metrics(p, direct)
     assert m["start_method"] == "pto-newton" and m["initial_guess"] == pto.info["initial_guess"]
     assert m["start_objective"] == pytest.approx(pto.objective, rel=1e-9)
     assert direct.converged and m["max_gap"] < 1e-6
-    assert direct.objective <= pto.objective
+    assert direct.objective < pto.objective
+    # The plan as written, checked from its rows: E from the Gaussian by quadrature, every row
+    # re-integrated by an ODE solver, the domain held.
+    plan = plan_columns(direct.t, direct.z, direct.w, p.inputs)
+    L1, L2 = spec.domain.size
+    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
+    assert direct.ergodic_metric == pytest.approx(E, rel=0.01)
+    assert plan_reintegration_error(plan, spec) < 5e-4
+    assert m["max_input_violation"] <= 1e-7 and m["max_rate_violation"] <= 1e-7
+    assert np.all((plan["X"] >= 0) & (plan["X"] <= L1) & (plan["Y"] >= 0) & (plan["Y"] <= L2))
