@@ -215,6 +215,10 @@ class PtoOptions:
     projection_q, projection_r
         Optional diagonal weights (8 and 2 entries) of the LQR that defines the projection
         operator; default: scaled by the box widths and the domain.
+    workers
+        Processes the multi-start's and the global search's candidates run on
+        (:mod:`fishexp.planning.parallel`; the plan is the same for any count). ``None``: the
+        cores of this process, but one inside a sweep's or Dask's worker and off the main thread.
     """
 
     descent: Descent
@@ -225,6 +229,7 @@ class PtoOptions:
     initial_rates: np.ndarray | None = None
     projection_q: np.ndarray | None = None
     projection_r: np.ndarray | None = None
+    workers: int | None = None
     #: Longest step of the expanding line search: ``2^expand``.
     expand: int = 4
     #: Condensing of the Gauss-Newton term; ``"auto"`` picks by flop count, and by adjoint

@@ -15,7 +15,9 @@ Each iterate ``(z, w)`` is a feasible trajectory of ``z_{i+1} = F(z_i, w_i)``. O
    trial curve ``(z, w) + gamma zeta`` mapped back onto the dynamics by the projection.
 
 Without a user guess, ``newton`` starts from the candidate guesses of
-:mod:`fishexp.planning.guesses` and keeps the best after a few iterations (successive halving).
+:mod:`fishexp.planning.guesses` and keeps the best after a few iterations (successive halving);
+the candidates of a round, and of a search stage, run on the machine's cores
+(:mod:`fishexp.planning.parallel`, ``PtoOptions.workers``), with the same plan as on one.
 
 Long horizons (hooks, each in a module of its own): from ``StructuredOptions.min_n`` intervals
 the Newton direction is the ``O(N)`` one of :mod:`fishexp.planning.structured` (no condensed
@@ -26,6 +28,7 @@ scaled metric of :mod:`fishexp.planning.firstorder` unless ``RiccatiOptions.metr
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from typing import Any
@@ -33,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts
-from fishexp.planning import firstorder, guesses, search, structured
+from fishexp.planning import firstorder, guesses, parallel, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction
@@ -114,6 +117,16 @@ class _Run:
     @property
     def objective(self) -> float:
         return self.parts.objective
+
+    def state(self) -> dict[str, Any]:
+        """Everything but the shared context: what a forked worker sends back."""
+        return {k: v for k, v in vars(self).items() if k != "ctx"}
+
+    def advanced(self, iterations: int) -> dict[str, Any]:
+        """:meth:`state` after up to ``iterations`` more iterations (within the budget)."""
+        for _ in range(min(iterations, self.ctx.options.max_iterations - len(self.history) + 1)):
+            self.iterate()
+        return self.state()
 
     def _finish(self, converged: bool, message: str) -> None:
         self.converged, self.done = converged, message
@@ -286,10 +299,12 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
         multi = len(found) > 1
     runs = [_Run(ctx, z, w) for z, w in (found if multi else found[:1])]
     if multi:
+        n_workers = parallel.workers(options.workers)
         for iters, keep in options.riccati.multi_start if ctx.scaled else options.multi_start:
-            for r in runs:
-                for _ in range(min(iters, options.max_iterations - len(r.history) + 1)):
-                    r.iterate()
+            # Independent descents: on several cores when there are (parallel.py; same numbers).
+            states = parallel.map_ordered(functools.partial(_Run.advanced, iterations=iters), runs, n_workers)
+            for r, st in zip(runs, states, strict=True):
+                vars(r).update(st)
             ok = [r for r in runs if r.error is None] or runs
             runs = sorted(ok, key=lambda r: r.objective)[:keep]
     return _polish(ctx, runs[0], callback, t0, build_time, None)

@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fishexp.planning import guesses, rollout
+from fishexp.planning import guesses, parallel, rollout
 from fishexp.planning.dynamics import Horizon, lqr_gains
 from fishexp.planning.options import PtoOptions, SearchOptions
 from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
@@ -188,6 +188,39 @@ def constant_turn_guesses(problem: PlanProblem, hz: Horizon, count: int) -> list
     return [rollout.Guess(f"constant-turn-{j}", z, w) for _, j, z, w in scored[:count]]
 
 
+@dataclass(frozen=True)
+class _Stage:
+    """One continuation stage: what each candidate's descent in it needs."""
+
+    problem: PlanProblem  # the full problem (the ranking objective)
+    sp: PlanProblem  # the stage's truncated, coarsened problem
+    ctx: Context
+    ctx_full: Context
+    new_run: Callable[[Any, np.ndarray, np.ndarray], Run]
+    m: int
+    iters: int
+    candidates: int
+
+    def advance(self, p: dict[str, Any]) -> dict[str, Any]:
+        """Candidate ``p`` regridded onto the stage, ``iters`` PTO iterations, and its plan on
+        the problem's grid with the full objective; its lineage entry under ``"stage"``."""
+        m, sp = self.m, self.sp
+        z, w = regrid(self.ctx, p["z"], p["w"], p["m"] / m)
+        run = self.new_run(self.ctx, z, w)
+        for _ in range(self.iters):
+            run.iterate()
+            if run.done is not None:
+                break
+        zf, wf = (run.z, run.w) if m == 1 else regrid(self.ctx_full, run.z, run.w, m)
+        Jf = objective_parts(self.problem, zf, wf).objective
+        return {"z": run.z, "w": run.w, "m": m, "J": Jf, "Js": float(run.objective),
+                "zf": zf, "wf": wf, "stage": {
+                    "harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
+                    "iterations": len(run.history) - 1, "objective": float(run.objective),
+                    "objective_full": float(Jf), "candidates": self.candidates,
+                    "error": None if run.error is None else str(run.error)}}
+
+
 def global_search(
     problem: PlanProblem,
     options: PtoOptions,
@@ -217,28 +250,19 @@ def global_search(
     total = sum(it for _, it, _ in sopts.stages)
     shrink = min(1.0, sopts.budget_share * options.max_iterations / max(total, 1))
     stage_options = dataclasses.replace(options, structured=sopts.structured)
+    workers = parallel.workers(options.workers)
     for Ks, iters, keep in sopts.stages:
         iters = max(1, int(iters * shrink))
         m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)
         sp = stage_problem(problem, Ks, m)
         ctx = new_context(sp, stage_options)
         compile_s += ctx.compile_time_s
-        for p in pool:
-            z, w = regrid(ctx, p["z"], p["w"], p["m"] / m)
-            run = new_run(ctx, z, w)
-            for _ in range(iters):
-                run.iterate()
-                if run.done is not None:
-                    break
-            p["z"], p["w"], p["m"] = run.z, run.w, m
-            zf, wf = (run.z, run.w) if m == 1 else regrid(ctx_full, run.z, run.w, m)
-            Jf = objective_parts(problem, zf, wf).objective
-            p["J"], p["Js"], p["zf"], p["wf"] = Jf, float(run.objective), zf, wf
-            p["lineage"].append({
-                "harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
-                "iterations": len(run.history) - 1, "objective": float(run.objective),
-                "objective_full": float(Jf), "candidates": len(pool),
-                "error": None if run.error is None else str(run.error)})
+
+        stage = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool))
+        # Independent descents: on several cores when there are (parallel.py; same numbers).
+        for p, done in zip(pool, parallel.map_ordered(stage.advance, pool, workers), strict=True):
+            p["lineage"].append(done.pop("stage"))
+            p.update(done)
         key = "J" if sopts.rank_by == "full" else "Js"
         pool.sort(key=lambda p: p[key] if np.isfinite(p[key]) else np.inf)
         for rank, p in enumerate(pool):

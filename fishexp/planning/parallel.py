@@ -1,0 +1,125 @@
+"""Independent candidates on several cores: forked workers that inherit the task.
+
+The planner's candidates (the multi-start's, the global search's stage by stage) are
+independent PTO descents on one problem. Their step functions are CasADi objects compiled in
+this process; a *forked* worker inherits them as they are, where a spawned one would rebuild
+(and recompile) them, so nothing but the results is pickled. This process takes a share itself
+(items ``0, w, 2w, ...``; worker ``k`` takes ``k, k + w, ...``): on two cores that is one fork
+per call (about 5 ms) and no idle parent. A pool (``multiprocessing.Pool``) cost 40-50 ms per
+call here, a third of what a paper-sized multi-start round saves.
+
+Results come back in the items' order and are the same numbers as in one process (the same
+code from the same inputs, one BLAS thread each): the worker count changes the time, never the
+plan.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import pickle
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def available_workers(cap: int = 8) -> int:
+    """How many workers ``workers=None`` means here: the cores this process may run on (at most
+    ``cap``), but 1 where workers of our own would compete or cannot work: in a child process
+    (a sweep's worker, a Dask worker), off the main thread, or without ``fork``."""
+    if sys.platform == "win32" or not hasattr(os, "fork"):
+        return 1
+    if multiprocessing.parent_process() is not None:
+        return 1
+    if threading.current_thread() is not threading.main_thread():
+        return 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, cap))
+
+
+def workers(requested: int | None) -> int:
+    """The worker count of an options' ``workers`` field: ``None`` is :func:`available_workers`."""
+    if requested is None:
+        return available_workers()
+    if requested < 1:
+        raise ValueError(f"workers must be at least 1, got {requested}")
+    return int(requested)
+
+
+def _child(fn: Callable[[Any], Any], chunk: list[Any], fd: int) -> None:
+    """A worker's life: its chunk, the pickled outcome down the pipe, ``os._exit`` (no atexit
+    handlers, no flush of buffers inherited from the parent)."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+        try:
+            payload: tuple[str, Any] = ("ok", [fn(x) for x in chunk])
+        except BaseException as e:  # handed to the parent, which raises it
+            payload = ("error", e)
+        try:
+            data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as e:
+            data = pickle.dumps(("error", RuntimeError(f"parallel: a result does not pickle: {e!r}")))
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+    finally:
+        os._exit(0)
+
+
+def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
+    """``[fn(x) for x in items]``, on up to ``workers`` processes (this one and forked ones)
+    when that is more than one and there are at least two items.
+
+    ``fn`` and ``items`` reach the workers by fork (closures over CasADi functions are fine);
+    the results must pickle. An exception in ``fn`` is raised here, as in the serial loop; on
+    any exception here (Ctrl-C included) the workers are killed.
+    """
+    n_workers = min(int(workers), len(items))
+    if n_workers <= 1:
+        return [fn(x) for x in items]
+    children: list[tuple[int, int, range]] = []
+    try:
+        for k in range(1, n_workers):
+            idx = range(k, len(items), n_workers)
+            r, w = os.pipe()
+            pid = os.fork()
+            if pid == 0:
+                os.close(r)
+                _child(fn, [items[i] for i in idx], w)
+            os.close(w)
+            children.append((pid, r, idx))
+        results: list[Any] = [None] * len(items)
+        for i in range(0, len(items), n_workers):
+            results[i] = fn(items[i])
+        while children:
+            pid, r, idx = children[0]
+            with os.fdopen(r, "rb") as f:  # closes r, also on the way out of an exception
+                children[0] = (pid, -1, idx)
+                data = f.read()
+            os.waitpid(pid, 0)
+            children.pop(0)
+            if not data:
+                raise RuntimeError(f"parallel: worker {pid} ended without a result")
+            status, value = pickle.loads(data)
+            if status == "error":
+                raise value
+            for i, v in zip(idx, value, strict=True):
+                results[i] = v
+        return results
+    finally:
+        for pid, r, _ in children:  # only on the way out of an exception
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(OSError):
+                os.waitpid(pid, 0)
+            if r >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(r)
