@@ -26,6 +26,9 @@ from common import EXPERIMENTS, loglog_slope, median, stats
 METHODS: dict[str, tuple[str, str]] = {
     # benchmark name -> (fishexp method, descent metric)
     "pto_newton": ("pto", "newton"),
+    # pto/newton as the default, its candidates on one core (PtoOptions.workers=1): the ratio to
+    # pto_newton, side by side, is what the forked workers buy on this machine
+    "pto_newton_1core": ("pto", "newton-1core"),
     # pto/newton from the single best initial guess (initial_rates given: no multi-start)
     "pto_newton_1start": ("pto", "newton1"),
     "pto_riccati": ("pto", "riccati"),
@@ -39,7 +42,8 @@ BURST_S = 5e-5
 
 def options_for(problem: Any, method: str, descent: str, max_iterations: int | None) -> Any:
     """The options of one benchmarked method (``descent="newton1"``: pto/newton without
-    multi-start, the best initial guess passed as ``initial_rates``)."""
+    multi-start, the best initial guess passed as ``initial_rates``; ``"newton-1core"``: the
+    default on one core)."""
     from fishexp.config import PlanSpec
     from fishexp.planning import DirectOptions, PtoOptions
     from fishexp.planning.dynamics import horizon
@@ -58,9 +62,9 @@ def options_for(problem: Any, method: str, descent: str, max_iterations: int | N
         hz, _ = horizon(problem.model, problem.inputs, problem.dt, problem.substeps,
                         problem.n_intervals, True)
         _, rates = initial_guess(problem, None, hz)
-    return PtoOptions(descent="newton" if descent == "newton1" else descent,  # type: ignore[arg-type]
+    return PtoOptions(descent="newton" if descent.startswith("newton") else descent,  # type: ignore[arg-type]
                       max_iterations=its, tolerance=tol, starts=None, jit=True,
-                      initial_rates=rates)
+                      initial_rates=rates, workers=1 if descent == "newton-1core" else None)
 
 
 def problem_for(spec_path: Path, overrides: list[str] | None = None) -> Any:
@@ -70,6 +74,14 @@ def problem_for(spec_path: Path, overrides: list[str] | None = None) -> Any:
     return plan_problem(load_spec(spec_path, overrides or []))
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (the planner's forked workers)."""
+    import resource
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
 def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | None = None) -> dict[str, Any]:
     """One solve with a timestamp per callback record (``max_iterations`` None: the spec's
     default budget)."""
@@ -77,13 +89,13 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
 
     opts = options_for(problem, method, descent, max_iterations)
     stamps: list[float] = []
-    t_call, c_call = time.perf_counter(), time.process_time()
+    t_call, c_call = time.perf_counter(), _cpu_s()
     error = None
     try:
         r = solve(problem, opts, lambda rec: stamps.append(time.perf_counter()))
     except PlanningError as exc:  # record the failure, keep benchmarking
         r, error = exc.result, str(exc)
-    wall, cpu = time.perf_counter() - t_call, time.process_time() - c_call
+    wall, cpu = time.perf_counter() - t_call, _cpu_s() - c_call
     if r is None:
         return {"wall_s": wall, "cpu_s": cpu, "error": error}
     import numpy as np

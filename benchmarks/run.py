@@ -35,10 +35,11 @@ PROBLEMS = ("paper", "physical", "mixture")
 #: Repetition counts. Full: ~8-10 min on the 2-core machine; quick: ~3 min.
 PROFILES: dict[str, dict[str, Any]] = {
     "full": {
-        "plan_reps": {"paper": {"pto_newton": 5, "pto_newton_1start": 5, "pto_riccati": 5, "direct": 3},
+        "plan_reps": {"paper": {"pto_newton": 5, "pto_newton_1start": 5, "pto_riccati": 5, "direct": 3,
+                                "pto_newton_1core": 5},
                       "physical": {"pto_newton": 3, "pto_newton_1start": 1, "pto_riccati": 1,
-                                   "direct": 1},
-                      "mixture": {"pto_newton": 3, "pto_riccati": 0, "direct": 0}},
+                                   "direct": 1, "pto_newton_1core": 3},
+                      "mixture": {"pto_newton": 3, "pto_riccati": 0, "direct": 0, "pto_newton_1core": 1}},
         # riccati: issue 10 item 4's budget of 500 iterations; direct (lifted) on its own
         # iteration limit (physical: ~100 s; mixture: with --direct-mixture).
         "plan_caps": {"paper": {"pto_riccati": 500}, "physical": {"pto_riccati": 500},
@@ -305,6 +306,13 @@ def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
         add(f"{prob} plan, default pto/newton", f"{t:.2f} s, J {j:.4g} ({j / best:.3f}x best), path "
             f"{fmt(path, 3)} m", f"<= {t_max:g} s, J <= 1.1x best " + (
                 "direct multi-start, path >= 12 m" if prob == "physical" else "of any method"), met, note)
+    for prob in PROBLEMS:  # what the forked workers buy: the same plan, measured side by side
+        t2, t1 = k.get(f"plan.{prob}.pto_newton_s"), k.get(f"plan.{prob}.pto_newton_1core_s")
+        j2, j1 = k.get(f"plan.{prob}.pto_newton_objective"), k.get(f"plan.{prob}.pto_newton_1core_objective")
+        if t2 and t1 and j2 is not None and j1 is not None:
+            add(f"{prob} plan: default on all cores vs one (same J)", f"{t1 / t2:.2f}x faster, J "
+                f"{'same' if j1 == j2 else f'{j2 / j1:.6f}x'}", "same J", j1 == j2,
+                f"{t2:.3f} s against {t1:.3f} s")
     jd, jn = k.get("plan.physical.direct_objective"), k.get("plan.physical.pto_newton_objective")
     if jd is not None and jn is not None:
         bd, sd = k.get("plan.physical.direct_build_s") or 0.0, k.get("plan.physical.direct_s") or 0.0

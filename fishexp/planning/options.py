@@ -94,6 +94,10 @@ class SearchOptions:
         The stages' iterations count against ``max_iterations`` (at most ``budget_share`` of it).
         Six survivors, then three: with four, then two, mixture.yaml from a start in its top
         corner ended at J 0.00178 instead of 0.00141 (physical.yaml: the same plan either way).
+        Then six, four, two, one (was six, three, one, one): on two cores the extra candidates
+        of the last two stages cost no wall time (:mod:`fishexp.planning.parallel`), and on
+        mixture.yaml from six start states J fell on four (by 2.0-6.6%) and stayed on two;
+        physical.yaml from four: the same plans.
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
     rank_by
@@ -112,7 +116,7 @@ class SearchOptions:
     """
 
     min_n: int = 200
-    stages: Stages = ((4, 16, 6), (8, 16, 3), (12, 8, 1), (20, 15, 1))
+    stages: Stages = ((4, 16, 6), (8, 16, 4), (12, 8, 2), (20, 15, 1))
     constant_turns: int = 2
     guesses: GuessOptions = GuessOptions()
     rank_by: Literal["full", "stage"] = "full"
