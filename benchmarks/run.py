@@ -299,9 +299,11 @@ def goals(k: dict[str, Any]) -> list[dict[str, Any]]:
             k.get(f"plan.{prob}.direct_objective"))
         best = min(v for v in cands if v is not None)
         path = k.get(f"plan.{prob}.pto_newton_path_m")
-        met = t <= t_max and j <= 1.1 * best and (prob != "physical" or (path or 0) >= 12)
+        met: bool | None = t <= t_max and j <= 1.1 * best and (prob != "physical" or (path or 0) >= 12)
+        if met and ref is None:
+            met = None  # the J part needs the reference: not judged in this run
         any_best = k.get(f"plan.reference.{prob}.best_any_objective")
-        note = "no direct multi-start in this run" if ref is None else (
+        note = "no direct multi-start in this run: J not judged" if ref is None else (
             f"best any method: {any_best:.4g} ({j / any_best:.3f}x)" if any_best is not None else "")
         add(f"{prob} plan, default pto/newton", f"{t:.2f} s, J {j:.4g} ({j / best:.3f}x best), path "
             f"{fmt(path, 3)} m", f"<= {t_max:g} s, J <= 1.1x best " + (
@@ -474,7 +476,8 @@ def print_tables(res: dict[str, Any], k: dict[str, Any], console: Any) -> None:
             t.add_column(c)
         for g_ in gl:
             t.add_row(g_["goal"], g_["measured"], g_["target"],
-                      "[green]yes[/green]" if g_["met"] else "[red]NO[/red]", g_["note"])
+                      "n/a" if g_["met"] is None else "[green]yes[/green]" if g_["met"] else "[red]NO[/red]",
+                      g_["note"])
         console.print(t)
 
 

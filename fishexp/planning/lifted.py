@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts
+from fishexp.planning import parallel
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
 from fishexp.planning.ipopt import ipopt_history, iterate_recorder
@@ -312,7 +313,8 @@ def solve_lifted(
             if len(found) > 1:
                 t0 = time.perf_counter()
                 best, _ = multi_start(problem, options,
-                                      [(str(i), z, w) for i, (z, w) in enumerate(found)])
+                                      [(str(i), z, w) for i, (z, w) in enumerate(found)],
+                                      workers=parallel.workers(options.workers))
                 best = replace(best, solve_time_s=time.perf_counter() - t0,
                                info={**best.info, "direct_starts": len(found)})
                 if callback is not None:
@@ -325,7 +327,8 @@ def solve_lifted(
 def _pto_options(options: DirectOptions) -> PtoOptions:
     """PTO's options for the starts that direct borrows (its search, its candidate count)."""
     return PtoOptions(descent="newton", max_iterations=options.max_iterations,
-                      tolerance=options.tolerance, starts=options.starts, jit=options.jit)
+                      tolerance=options.tolerance, starts=options.starts, jit=options.jit,
+                      workers=options.workers)
 
 
 def _solve_one(
@@ -397,24 +400,39 @@ def multi_start(
     options: DirectOptions,
     guesses: Sequence[tuple[str, np.ndarray, np.ndarray]],
     log: Callable[[str], None] | None = None,
+    workers: int = 1,
 ) -> tuple[PlanSolution, list[dict[str, Any]]]:
-    """IPOPT from each named guess ``(name, z, w)``; the best dynamically feasible result (max
-    gap below 1e-6, whatever IPOPT's status) and one record per start."""
+    """IPOPT from each named guess ``(name, z, w)``, on ``workers`` processes
+    (:mod:`fishexp.planning.parallel`); the best dynamically feasible result (max gap below
+    1e-6, whatever IPOPT's status) and one record per start (``log``: a line per start, as it
+    ends on one process, after all on several)."""
+
+    def say(name: str, r: PlanSolution) -> None:
+        if log is not None:
+            log(f"  lifted start {name}: J {r.objective:.6g} ({r.iterations} it, "
+                f"{r.solve_time_s:.1f} s, {r.message})")
+
+    def one(guess: tuple[str, np.ndarray, np.ndarray]) -> PlanSolution | str:
+        try:
+            r = _solve_one(problem, options, None, guess[1:])
+        except PlanningError as exc:
+            return str(exc)
+        if workers <= 1:
+            say(guess[0], r)
+        return r
+
     best: PlanSolution | None = None
     records: list[dict[str, Any]] = []
-    for name, z, w in guesses:
-        try:
-            r = _solve_one(problem, options, None, (z, w))
-        except PlanningError as exc:
-            records.append({"guess": name, "error": str(exc)})
+    for (name, _, _), r in zip(guesses, parallel.map_ordered(one, guesses, workers), strict=True):
+        if isinstance(r, str):
+            records.append({"guess": name, "error": r})
             continue
         gap = float(r.info.get("max_gap", np.inf))
         records.append({"guess": name, "objective": r.objective, "E": r.ergodic_metric,
                         "converged": r.converged, "solve_s": r.solve_time_s,
                         "iterations": r.iterations, "message": r.message, "max_gap": gap})
-        if log is not None:
-            log(f"  lifted start {name}: J {r.objective:.6g} ({r.iterations} it, "
-                f"{r.solve_time_s:.1f} s, {r.message})")
+        if workers > 1:
+            say(name, r)
         if gap < 1e-6 and (best is None or r.objective < best.objective):
             best = r
     if best is None:

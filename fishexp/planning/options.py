@@ -297,7 +297,8 @@ class DirectOptions:
     PTO's plan (global search and polish), on short ones IPOPT from each of PTO's multi-start
     candidates, ``starts`` of them as ``PtoOptions.starts``, the best feasible plan kept: from
     the lowest-J guess alone IPOPT stopped at a stationary point with J 0.245 on paper.yaml,
-    18x newton's, while the best of 8 starts reached 0.01281).
+    18x newton's, while the best of 8 starts reached 0.01281). ``workers``: processes those
+    starts (and the PTO that finds long-horizon starts) run on, as ``PtoOptions.workers``.
     """
 
     max_iterations: int
@@ -307,6 +308,7 @@ class DirectOptions:
     starts: int | None = None
     formulation: Literal["lifted", "dense"] = "lifted"
     lifted: LiftedOptions = LiftedOptions()
+    workers: int | None = None
 
 
 SolverOptions = PtoOptions | DirectOptions

@@ -3,10 +3,10 @@
 The planner's candidates (the multi-start's, the global search's stage by stage) are
 independent PTO descents on one problem. Their step functions are CasADi objects compiled in
 this process; a *forked* worker inherits them as they are, where a spawned one would rebuild
-(and recompile) them, so nothing but the results is pickled. This process takes a share itself
-(items ``0, w, 2w, ...``; worker ``k`` takes ``k, k + w, ...``): on two cores that is one fork
-per call (about 5 ms) and no idle parent. A pool (``multiprocessing.Pool``) cost 40-50 ms per
-call here, a third of what a paper-sized multi-start round saves.
+(and recompile) them, so nothing but the results is pickled. This process works too, and every
+process takes the next item as it becomes free: on two cores that is one fork per call (about
+5 ms) and no idle parent. A pool (``multiprocessing.Pool``) cost 40-50 ms per call here, a
+third of what a paper-sized multi-start round saves.
 
 Results come back in the items' order and are the same numbers as in one process (the same
 code from the same inputs, one BLAS thread each): the worker count changes the time, never the
@@ -55,13 +55,35 @@ def workers(requested: int | None) -> int:
     return int(requested)
 
 
-def _child(fn: Callable[[Any], Any], chunk: list[Any], fd: int) -> None:
-    """A worker's life: its chunk, the pickled outcome down the pipe, ``os._exit`` (no atexit
-    handlers, no flush of buffers inherited from the parent)."""
+class _Counter:
+    """The next item's index, shared by this process and its forked workers (each takes the
+    next one as it becomes free: IPOPT starts of 0.7-4.3 s each balance where a fixed split
+    left one process 30% longer)."""
+
+    def __init__(self) -> None:
+        self._value = multiprocessing.get_context("fork").Value("l", 0)
+
+    def take(self) -> int:
+        with self._value.get_lock():
+            i = int(self._value.value)
+            self._value.value = i + 1
+        return i
+
+
+def _drain(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter) -> list[tuple[int, Any]]:
+    done = []
+    while (i := counter.take()) < len(items):
+        done.append((i, fn(items[i])))
+    return done
+
+
+def _child(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter, fd: int) -> None:
+    """A worker's life: items until none is left, the pickled outcome down the pipe,
+    ``os._exit`` (no atexit handlers, no flush of buffers inherited from the parent)."""
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
         try:
-            payload: tuple[str, Any] = ("ok", [fn(x) for x in chunk])
+            payload: tuple[str, Any] = ("ok", _drain(fn, items, counter))
         except BaseException as e:  # handed to the parent, which raises it
             payload = ("error", e)
         try:
@@ -76,7 +98,8 @@ def _child(fn: Callable[[Any], Any], chunk: list[Any], fd: int) -> None:
 
 def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
     """``[fn(x) for x in items]``, on up to ``workers`` processes (this one and forked ones)
-    when that is more than one and there are at least two items.
+    when that is more than one and there are at least two items; each process takes the next
+    item as it becomes free.
 
     ``fn`` and ``items`` reach the workers by fork (closures over CasADi functions are fine);
     the results must pickle. An exception in ``fn`` is raised here, as in the serial loop; on
@@ -85,24 +108,24 @@ def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[
     n_workers = min(int(workers), len(items))
     if n_workers <= 1:
         return [fn(x) for x in items]
-    children: list[tuple[int, int, range]] = []
+    counter = _Counter()
+    children: list[tuple[int, int]] = []
     try:
-        for k in range(1, n_workers):
-            idx = range(k, len(items), n_workers)
+        for _ in range(1, n_workers):
             r, w = os.pipe()
             pid = os.fork()
             if pid == 0:
                 os.close(r)
-                _child(fn, [items[i] for i in idx], w)
+                _child(fn, items, counter, w)
             os.close(w)
-            children.append((pid, r, idx))
+            children.append((pid, r))
         results: list[Any] = [None] * len(items)
-        for i in range(0, len(items), n_workers):
-            results[i] = fn(items[i])
+        for i, v in _drain(fn, items, counter):
+            results[i] = v
         while children:
-            pid, r, idx = children[0]
+            pid, r = children[0]
             with os.fdopen(r, "rb") as f:  # closes r, also on the way out of an exception
-                children[0] = (pid, -1, idx)
+                children[0] = (pid, -1)
                 data = f.read()
             os.waitpid(pid, 0)
             children.pop(0)
@@ -111,11 +134,11 @@ def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[
             status, value = pickle.loads(data)
             if status == "error":
                 raise value
-            for i, v in zip(idx, value, strict=True):
+            for i, v in value:
                 results[i] = v
         return results
     finally:
-        for pid, r, _ in children:  # only on the way out of an exception
+        for pid, r in children:  # only on the way out of an exception
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
             with contextlib.suppress(OSError):

@@ -20,34 +20,58 @@ from tests.helpers import EXPERIMENTS
 
 
 def no_children_left() -> bool:
-    try:
-        os.waitpid(-1, os.WNOHANG)
-    except ChildProcessError:
-        return True
-    return False
+    """No child process of ours but multiprocessing's own servers (a forkserver, its tracker)."""
+    from multiprocessing import forkserver, resource_tracker
+
+    servers = {getattr(forkserver._forkserver, "_forkserver_pid", None),
+               getattr(resource_tracker._resource_tracker, "_pid", None)}
+    if not os.path.exists("/proc/self/task"):  # not Linux: no child at all, or a server there
+        try:
+            os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return True
+        return bool(servers - {None})
+    pids = set()
+    for task in os.listdir("/proc/self/task"):
+        with open(f"/proc/self/task/{task}/children") as f:
+            pids |= {int(p) for p in f.read().split()}
+    return not (pids - servers)
 
 
 @settings(max_examples=15, deadline=None)
 @given(n=st.integers(0, 9), workers=st.integers(1, 4))
 def test_results_come_back_in_order_and_equal_to_the_serial_loop(n: int, workers: int) -> None:
     items = [np.arange(i, i + 3, dtype=float) for i in range(n)]
-    out = parallel.map_ordered(lambda x: (os.getpid(), x * 2.0), items, workers)
-    assert [list(v) for _, v in out] == [list(x * 2.0) for x in items]
-    # Item i is computed by process i % workers (this one takes 0, w, 2w, ...).
-    used = min(workers, n)
-    if used > 1:
-        assert {pid for pid, _ in out[0::used]} == {os.getpid()}
-        assert all(pid != os.getpid() for pid, _ in out[1::used])
+    out = parallel.map_ordered(lambda x: x * 2.0, items, workers)
+    assert [list(v) for v in out] == [list(x * 2.0) for x in items]
+    assert no_children_left()
+
+
+def test_every_process_takes_the_next_item_as_it_becomes_free() -> None:
+    import time
+
+    def fn(x: float) -> int:
+        time.sleep(x)
+        return os.getpid()
+
+    # One long item first: this process is busy with it while the worker takes all the others.
+    pids = parallel.map_ordered(fn, [0.6] + [0.02] * 6, 2)
+    assert len(set(pids)) == 2
+    assert sum(p != pids[0] for p in pids) >= 5
     assert no_children_left()
 
 
 def test_a_workers_exception_is_raised_here_with_its_type_and_message() -> None:
     def fn(x: int) -> int:
-        if x == 3:  # worker 1 of 2 computes items 1, 3, 5
-            raise PlanningError(f"item {x} failed")
+        if os.getpid() != parent:
+            raise PlanningError(f"item {x} failed in a worker")
+        import time
+
+        time.sleep(0.05)  # leaves items for the worker
         return x
 
-    with pytest.raises(PlanningError, match="item 3 failed"):
+    parent = os.getpid()
+    with pytest.raises(PlanningError, match=r"item \d failed in a worker"):
         parallel.map_ordered(fn, list(range(6)), 2)
     assert no_children_left()
 
@@ -64,8 +88,14 @@ def test_an_exception_in_this_process_share_stops_the_workers() -> None:
 
 
 def test_a_result_that_does_not_pickle_is_a_clear_error() -> None:
+    import time
+
+    def fn(x: int):  # a closure: it cannot cross a process boundary
+        time.sleep(0.05)  # leaves items for the worker
+        return lambda: x
+
     with pytest.raises(RuntimeError, match="does not pickle"):
-        parallel.map_ordered(lambda x: (lambda: x), [1, 2], 2)
+        parallel.map_ordered(fn, [1, 2, 3, 4], 2)
     assert no_children_left()
 
 
@@ -78,6 +108,15 @@ def test_no_workers_of_our_own_off_the_main_thread() -> None:
     assert parallel.workers(3) == 3
     with pytest.raises(ValueError, match="at least 1"):
         parallel.workers(0)
+
+
+def test_no_workers_of_our_own_inside_a_sweeps_worker_process() -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    # The sweep's process pool (forkserver) already puts a case on every core.
+    with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("forkserver")) as ex:
+        assert ex.submit(parallel.available_workers).result() == 1
 
 
 def problem(name: str, *overrides: str):
