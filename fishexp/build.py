@@ -158,9 +158,9 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
     p = spec.plan
     if p.method == "direct":
         return DirectOptions(max_iterations=p.max_iterations, tolerance=p.tolerance, jit=p.jit,
-                             starts=p.starts)
+                             starts=p.starts, workers=p.workers)
     return PtoOptions(descent=p.descent, max_iterations=p.max_iterations, tolerance=p.tolerance,
-                      starts=p.starts, jit=p.jit)
+                      starts=p.starts, jit=p.jit, workers=p.workers)
 
 
 def control_problem(spec: ExperimentSpec) -> ControlProblem:

@@ -19,8 +19,10 @@ def test_plan_problem_takes_the_spec_settings() -> None:
     opts = build.plan_options(spec)
     assert opts.starts == 2 and opts.descent == "newton" and opts.jit  # type: ignore[union-attr]
     assert opts.max_iterations == spec.plan.max_iterations and opts.tolerance == spec.plan.tolerance
-    direct = build.plan_options(validate_data({"plan": {"method": "direct", "jit": False}}))
-    assert type(direct).__name__ == "DirectOptions" and not direct.jit
+    direct = build.plan_options(validate_data({"plan": {"method": "direct", "jit": False, "workers": 1}}))
+    assert type(direct).__name__ == "DirectOptions" and not direct.jit and direct.workers == 1
+    assert opts.workers is None  # the machine's cores
+    assert build.plan_options(validate_data({"plan": {"workers": 3}})).workers == 3
     np.testing.assert_allclose(p.control_weight, np.diag([0.1, 0.2]))
     assert p.z0[3:6] == pytest.approx([1.5, 0.5, 0.0])
     assert p.z0[7] == pytest.approx(math.radians(15.0))

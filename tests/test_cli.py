@@ -22,6 +22,7 @@ BAD_SPECS = {
     "weight": "pdf: {kind: mixture, components: [{weight: 0, mean: [1, 1], cov: [[1, 0], [0, 1]]}]}\n",
     "side": "domain: {size: [-1, 2]}\n",
     "unknown": "plan: {bogus: 1}\n",
+    "workers": "plan:\n  workers: 0\n",
     "syntax": "plan: [1\n",
     "empty": "",
     "tag": "a: !!python/object/apply:os.system [ls]\n",

@@ -55,6 +55,10 @@ class PlanSpec(Spec):
     )
     jit: bool = Field(True, description="compile the planner's step functions with gcc (cached on disk; "
                       "falls back to CasADi's VM when no compiler works)")
+    workers: int | None = Field(
+        None, ge=1, description="processes the planner's candidates (multi-start, global search, direct's "
+        "starts) run on; the plan is the same for any count (default: this machine's cores, one inside "
+        "a sweep's or Dask's workers)")
 
     _w = field_validator("control_weight")(classmethod(lambda cls, v: non_negative_weights(v)))
 
