@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from fishexp.planning import coverage
+from fishexp.planning import coverage, parallel
 from fishexp.planning.buffered import BufferedFunction
 from fishexp.planning.dynamics import step_functions
 from fishexp.planning.options import GuessOptions
@@ -148,8 +148,10 @@ def steer_many(
     return [(Z[k], Wr[k]) for k in range(g)]
 
 
-def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool) -> list[Guess]:
-    """The PDF-shaped guesses of the module docstring (each dynamically feasible, finite)."""
+def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool, workers: int = 1) -> list[Guess]:
+    """The PDF-shaped guesses of the module docstring (each dynamically feasible, finite), their
+    roll-outs split over ``workers`` processes (each law's roll-out is the same numbers in any
+    group: the mapped dynamics evaluate every column alike)."""
     names: list[str] = []
     laws: list[Law] = []
     sim = _Sim(problem, jit)
@@ -176,5 +178,8 @@ def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool) -> list[
         for name, path in paths:
             names.append(name)
             laws.append((coverage.pursuit_heading(coverage.resample(path, 0.05 * la), la), th, 0.0))
-    out = [Guess(nm, z, w) for nm, (z, w) in zip(names, steer_many(problem, laws, options, jit), strict=True)]
+    k = max(1, min(workers, len(laws)))
+    groups = [laws[len(laws) * j // k: len(laws) * (j + 1) // k] for j in range(k)]
+    rolled = parallel.map_ordered(lambda ls: steer_many(problem, ls, options, jit), groups, k)
+    out = [Guess(nm, z, w) for nm, (z, w) in zip(names, [r for g in rolled for r in g], strict=True)]
     return [g for g in out if np.all(np.isfinite(g.z)) and np.all(np.isfinite(g.w))]

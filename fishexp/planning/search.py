@@ -233,7 +233,8 @@ def global_search(
     t0 = time.perf_counter()
     ctx_full = new_context(problem, options)
     compile_s = ctx_full.compile_time_s
-    cands = rollout.pdf_guesses(problem, sopts.guesses, options.jit)
+    workers = parallel.workers(options.workers)
+    cands = rollout.pdf_guesses(problem, sopts.guesses, options.jit, workers)
     cands += constant_turn_guesses(problem, ctx_full.hz, sopts.constant_turns)
     turn_rate, speed = rollout.cruise(problem, max(sopts.guesses.thrusts), options.jit)
     pool: list[dict[str, Any]] = []
@@ -250,7 +251,6 @@ def global_search(
     total = sum(it for _, it, _ in sopts.stages)
     shrink = min(1.0, sopts.budget_share * options.max_iterations / max(total, 1))
     stage_options = dataclasses.replace(options, structured=sopts.structured)
-    workers = parallel.workers(options.workers)
     for Ks, iters, keep in sopts.stages:
         iters = max(1, int(iters * shrink))
         m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)

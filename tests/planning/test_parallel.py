@@ -137,3 +137,16 @@ def test_the_plan_is_the_same_on_one_core_and_on_two(name: str, overrides: tuple
     assert [h["objective"] for h in one.history] == [h["objective"] for h in two.history]
     assert one.info.get("stages") == two.info.get("stages")
     assert no_children_left()
+
+
+def test_the_pdf_guesses_are_the_same_rolled_out_in_one_group_or_two() -> None:
+    from fishexp.planning.options import GuessOptions
+    from fishexp.planning.rollout import pdf_guesses
+
+    p, _ = problem("mixture.yaml", "plan.horizon=100")
+    one, two = pdf_guesses(p, GuessOptions(), True, 1), pdf_guesses(p, GuessOptions(), True, 2)
+    assert [g.name for g in one] == [g.name for g in two] and len(one) > 10
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a.z, b.z)
+        np.testing.assert_array_equal(a.w, b.w)
+    assert no_children_left()
