@@ -22,6 +22,7 @@ import pickle
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -96,6 +97,15 @@ def _child(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter, fd
         os._exit(0)
 
 
+def _fork() -> int:
+    # Python >= 3.12 warns on fork in a process with threads. Ours are OpenBLAS's pool (which
+    # its own atfork handlers stop and restart) and, under the CLI, rich's refresh thread, whose
+    # locks the child never touches: it computes, writes one pipe and leaves by os._exit.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*multi-threaded.*fork", category=DeprecationWarning)
+        return os.fork()
+
+
 def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
     """``[fn(x) for x in items]``, on up to ``workers`` processes (this one and forked ones)
     when that is more than one and there are at least two items; each process takes the next
@@ -113,7 +123,7 @@ def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[
     try:
         for _ in range(1, n_workers):
             r, w = os.pipe()
-            pid = os.fork()
+            pid = _fork()
             if pid == 0:
                 os.close(r)
                 _child(fn, items, counter, w)
