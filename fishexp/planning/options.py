@@ -96,7 +96,7 @@ class SearchOptions:
         corner ended at J 0.00178 instead of 0.00141 (physical.yaml: the same plan either way).
         Then six, four, two, one (was six, three, one, one): on two cores the extra candidates
         of the last two stages cost no wall time (:mod:`fishexp.planning.parallel`), and on
-        mixture.yaml from six start states J fell on four (by 2.0-6.6%) and stayed on two;
+        mixture.yaml from five start states J fell on three (by 2.0-6.6%) and stayed on two;
         physical.yaml from four: the same plans.
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
