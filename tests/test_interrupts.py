@@ -35,6 +35,13 @@ def _wait(cond, timeout: float = 120.0) -> None:
         time.sleep(0.05)
 
 
+def _as_from_a_terminal() -> None:
+    """The child's SIGINT as a terminal's foreground job has it: a test run started in the
+    background of a non-interactive shell (``make test &``) ignores SIGINT, the child would
+    inherit that, and Python installs no handler for an ignored signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _ctrl_c(proc: subprocess.Popen, group: bool = True) -> tuple[int, str]:
     """What a terminal's Ctrl-C does: SIGINT to the whole process group (``group=False``: to the
     main process only, as ``kill -INT PID``)."""
@@ -50,8 +57,8 @@ def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> N
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [*FISHEXP, "run", str(REPO / "experiments" / "smoke.yaml"), "--set", "track.duration=20",
-         "--out", str(out), "-q"], start_new_session=True, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, text=True)
+         "--out", str(out), "-q"], start_new_session=True, preexec_fn=_as_from_a_terminal,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     # Wait until the closed loop runs (the plan is written): the signal lands in a solver.
     _wait(lambda: (out / "plan.csv").is_file() and _status(out) == "running")
     time.sleep(0.5)
@@ -71,8 +78,8 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
                                   "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
     out = tmp_path / "out"
     cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=_as_from_a_terminal,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
     def one_ok_and_one_running() -> bool:
         states = [_status(d) for d in (out / "cases").glob("*")] if (out / "cases").is_dir() else []
