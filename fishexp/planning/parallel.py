@@ -82,7 +82,6 @@ def _child(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter, fd
     """A worker's life: items until none is left, the pickled outcome down the pipe,
     ``os._exit`` (no atexit handlers, no flush of buffers inherited from the parent)."""
     try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
         try:
             payload: tuple[str, Any] = ("ok", _drain(fn, items, counter))
         except BaseException as e:  # handed to the parent, which raises it
@@ -98,12 +97,24 @@ def _child(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter, fd
 
 
 def _fork() -> int:
-    # Python >= 3.12 warns on fork in a process with threads. Ours are OpenBLAS's pool (which
-    # its own atfork handlers stop and restart) and, under the CLI, rich's refresh thread, whose
-    # locks the child never touches: it computes, writes one pipe and leaves by os._exit.
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*multi-threaded.*fork", category=DeprecationWarning)
-        return os.fork()
+    """``os.fork()`` with the child ignoring SIGINT from its first instruction: Ctrl-C is the
+    parent's to handle. SIGINT is blocked across the fork, so a Ctrl-C cannot land in the child
+    before it ignores it (a KeyboardInterrupt there would unwind the parent's call stack in the
+    child, which would go on as a second copy of the command); in the parent it is delivered
+    when the mask lifts."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        # Python >= 3.12 warns on fork in a process with threads. Ours are OpenBLAS's pool (its
+        # own atfork handlers stop and restart it) and, under the CLI, rich's refresh thread,
+        # whose locks the child never touches: it computes, writes one pipe, leaves by os._exit.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*multi-threaded.*fork", category=DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return pid
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
@@ -125,8 +136,11 @@ def map_ordered(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[
             r, w = os.pipe()
             pid = _fork()
             if pid == 0:
-                os.close(r)
-                _child(fn, items, counter, w)
+                try:
+                    os.close(r)
+                    _child(fn, items, counter, w)
+                finally:
+                    os._exit(1)  # (_child leaves by os._exit(0); this only if it could not start)
             os.close(w)
             children.append((pid, r))
         results: list[Any] = [None] * len(items)

@@ -87,6 +87,26 @@ def test_an_exception_in_this_process_share_stops_the_workers() -> None:
     assert no_children_left()
 
 
+def test_a_worker_ignores_ctrl_c_and_this_process_keeps_its_handler() -> None:
+    import signal
+    import time
+
+    handler = signal.getsignal(signal.SIGINT)
+
+    def fn(x: int) -> int:
+        if os.getpid() != parent:
+            os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C that reaches the worker
+            time.sleep(0.01)
+        else:
+            time.sleep(0.05)  # leaves items for the worker
+        return x * 3
+
+    parent = os.getpid()
+    assert parallel.map_ordered(fn, list(range(6)), 2) == [0, 3, 6, 9, 12, 15]
+    assert signal.getsignal(signal.SIGINT) is handler
+    assert no_children_left()
+
+
 def test_a_result_that_does_not_pickle_is_a_clear_error() -> None:
     import time
 
