@@ -82,8 +82,20 @@ def _guard(fn: Callable[[], T]) -> T:
         raise typer.Exit(1) from None
 
 
+def _say(line: str) -> None:
+    """``typer.echo`` that survives a closed pipe (``fishexp run ... | head -1``): the reader
+    left, the computation goes on and its results are still written; stdout goes to /dev/null
+    so that the interpreter's final flush cannot fail either."""
+    try:
+        typer.echo(line)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def _echo(quiet: bool) -> Callable[[str], None]:
-    return (lambda _: None) if quiet else (lambda line: typer.echo(line))
+    return (lambda _: None) if quiet else _say
 
 
 @app.command()
@@ -109,10 +121,13 @@ def schema() -> None:
 @app.command()
 def simulate(
     spec: SpecArg,
-    alpha0_deg: Annotated[float | None, typer.Option("--alpha0-deg", help="Tail bias [deg].")] = None,
-    alpha_a_deg: Annotated[float | None, typer.Option("--alpha-a-deg", help="Tail amplitude [deg].")] = None,
-    duration: Annotated[float | None, typer.Option(help="Duration [s] (default track.duration).")] = None,
-    dt: Annotated[float | None, typer.Option(help="RK4 step [s] (default 0.05 / 0.001 s).")] = None,
+    alpha0_deg: Annotated[float | None, typer.Option(
+        "--alpha0-deg", help="Tail bias, deg (default plan.initial_state.alpha0_deg).")] = None,
+    alpha_a_deg: Annotated[float | None, typer.Option(
+        "--alpha-a-deg", help="Tail amplitude, deg (default plan.initial_state.alpha_a_deg).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Duration, s (default track.duration).")] = None,
+    dt: Annotated[float | None, typer.Option(
+        help="RK4 step, s; must divide the duration (default 0.05 s, paper_literal 0.001 s).")] = None,
     set_: SetOpt = None,
     out: OutOpt = None,
     quiet: QuietOpt = False,
@@ -122,7 +137,7 @@ def simulate(
 
     path = _guard(lambda: commands.simulate(spec, set_ or [], out, sys.argv, alpha0_deg, alpha_a_deg,
                                             duration, dt, echo=_echo(quiet)))
-    typer.echo(str(path))
+    _say(f"results in {path}")
 
 
 @app.command()
@@ -131,7 +146,7 @@ def plan(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt
     from fishexp import commands
 
     path = _guard(lambda: commands.plan(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
-    typer.echo(f"results in {path}")
+    _say(f"results in {path}")
 
 
 @app.command()
@@ -146,7 +161,7 @@ def track(
     from fishexp import commands
 
     path = _guard(lambda: commands.track(spec, set_ or [], out, sys.argv, plan_dir, _echo(quiet), quiet))
-    typer.echo(f"results in {path}")
+    _say(f"results in {path}")
 
 
 @app.command()
@@ -155,7 +170,7 @@ def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt 
     from fishexp import commands
 
     path = _guard(lambda: commands.run(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
-    typer.echo(f"results in {path}")
+    _say(f"results in {path}")
 
 
 @app.command()
@@ -164,7 +179,7 @@ def explore(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: Quiet
     from fishexp import commands
 
     path = _guard(lambda: commands.explore(spec, set_ or [], out, sys.argv, _echo(quiet), quiet))
-    typer.echo(f"results in {path}")
+    _say(f"results in {path}")
 
 
 @app.command()
@@ -180,7 +195,7 @@ def sweep(
 
     path, rows = _guard(lambda: commands.sweep(sweep_file, out, workers, scheduler, quiet))
     failed = sum(1 for r in rows.values() if r["status"] != "ok")
-    typer.echo(f"results in {path} ({len(rows) - failed} ok, {failed} failed)")
+    _say(f"results in {path} ({len(rows) - failed} ok, {failed} failed)")
     if failed:
         raise typer.Exit(1)
 
@@ -209,7 +224,7 @@ def compare(
     from fishexp import commands
 
     path = _guard(lambda: commands.compare(run_dirs, out, sys.argv))
-    typer.echo(f"results in {path}")
+    _say(f"results in {path}")
 
 
 @app.command()

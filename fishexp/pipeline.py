@@ -23,6 +23,7 @@ import numpy as np
 
 from fishexp import build, interrupts
 from fishexp.config import ExperimentSpec, dump_spec
+from fishexp.config.base import divides
 from fishexp.errors import ComputationError, InputError
 from fishexp.results import ExploreResult, PlanResult, TrackResult
 from fishexp.rundir import RunDirectory, read_run_status
@@ -323,6 +324,8 @@ def simulate_run(spec: ExperimentSpec, out: Path | None, argv: list[str], alpha0
     dt = dt if dt is not None else (0.05 if spec.model.preset == "corrected" else 0.001)
     if duration is None or not duration > 0 or not dt > 0 or dt > duration:
         raise InputError(f"--duration {duration} / --dt {dt}: need 0 < dt <= duration")
+    if not divides(dt, duration):  # as in the spec files: no silently shorter run
+        raise InputError(f"--duration {duration} / --dt {dt}: the duration is not a multiple of dt")
     model = build.plant_model(spec)
     x0 = np.array([0.0, 0.0, 0.0, s.X, s.Y, s.psi])
     run = open_run(spec, out)

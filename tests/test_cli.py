@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -83,6 +85,28 @@ def test_simulate_writes_a_run_directory(experiments: Path, tmp_path: Path) -> N
     # Re-using the directory is refused and leaves it untouched.
     again = runner.invoke(app, ["simulate", str(experiments / "physical.yaml"), "--out", str(out)])
     assert again.exit_code == 2 and "already exists" in again.stderr
+
+
+def test_simulate_refuses_a_step_that_does_not_divide_the_duration(experiments: Path, tmp_path: Path) -> None:
+    result = runner.invoke(app, ["simulate", str(experiments / "physical.yaml"), "--dt", "0.3",
+                                 "--duration", "1", "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "not a multiple of dt" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_closed_pipe_does_not_fail_the_run(experiments: Path, tmp_path: Path) -> None:
+    # `fishexp plan ... | head -1`: the reader leaves after one line; the run still completes.
+    out = tmp_path / "p"
+    proc = subprocess.Popen([sys.executable, "-m", "fishexp", "plan", str(experiments / "smoke.yaml"),
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.readline()
+    proc.stdout.close()
+    stderr = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 0, stderr
+    assert "Error" not in stderr
+    assert json.loads((out / "run.json").read_text())["status"] == "ok"
+    assert (out / "plan.csv").is_file()
 
 
 def test_simulate_rejects_inputs_outside_the_box(experiments: Path, tmp_path: Path) -> None:
