@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 import re
+import typing
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, model_validator
 
 Pair = tuple[float, float]
 Weight2 = float | tuple[float, float]
@@ -29,6 +30,27 @@ class Spec(BaseModel):
     """Frozen, unknown keys refused, defaults validated, no NaN or infinity anywhere."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bool_as_number(cls, data: Any) -> Any:
+        # Pydantic's lax mode reads `true` as 1 in a number field (`plan.harmonics: true` gave
+        # K = 1); a boolean is only valid where the field itself is one. (A model validator:
+        # pydantic allows no before-validator on the discriminator fields.)
+        if isinstance(data, dict):
+            for name, v in data.items():
+                field = cls.model_fields.get(name) if isinstance(name, str) else None
+                if field is not None and _has_bool(v) and not _accepts_bool(field.annotation):
+                    raise at_path(name, "expected a number, got a boolean (true/false)")
+        return data
+
+
+def _has_bool(v: Any) -> bool:
+    return isinstance(v, bool) or (isinstance(v, list | tuple) and any(_has_bool(x) for x in v))
+
+
+def _accepts_bool(tp: Any) -> bool:
+    return tp is bool or tp is Any or any(_accepts_bool(a) for a in typing.get_args(tp))
 
 
 def ordered(v: Pair, what: str = "bounds") -> Pair:

@@ -80,6 +80,9 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
         ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
+        ("plan:\n  harmonics: true\n", 2, "plan.harmonics", "got a boolean"),
+        ("track:\n  duration: false\n", 2, "track.duration", "got a boolean"),
+        ("constraints:\n  alpha0_deg: [true, 30]\n", 2, "constraints.alpha0_deg", "got a boolean"),
     ],
 )
 def test_each_rule_names_file_line_and_key(tmp_path: Path, body: str, line: int, key: str,
@@ -91,6 +94,11 @@ def test_each_rule_names_file_line_and_key(tmp_path: Path, body: str, line: int,
     assert where == f"{path}:{line + 1}"
     assert keypath == key
     assert words in message
+
+
+def test_booleans_stay_valid_where_the_field_is_one(tmp_path: Path) -> None:
+    s = load_spec(write(tmp_path, "name: t\nplan: {jit: true}\nconstraints: {u_box_in_alpha: false}\n"))
+    assert s.plan.jit is True and s.constraints.u_box_in_alpha is False
 
 
 def test_grid_file_rules(tmp_path: Path) -> None:
