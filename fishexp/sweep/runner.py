@@ -117,6 +117,17 @@ def run_sweep(
         engine = "dask" if scheduler is not None else "pool" if (workers or 1) > 1 else "serial"
     if engine == "dask" and scheduler is None:
         raise InputError("the dask engine needs a scheduler address")
+    # Connect first: an unreachable scheduler is bad input and must leave no directory behind.
+    client = dask_client(scheduler or "") if engine == "dask" else None
+    try:
+        return _run_into(sweep, out, engine, workers, client, progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run_into(sweep: Sweep, out: Path, engine: Engine, workers: int | None, client: Any,
+              progress: Callable[[int, int, int, int], None] | None) -> dict[str, dict[str, Any]]:
     prepare_out(sweep, out)
     book = _Book(sweep, out, progress)
     pending: list[Case] = []
@@ -132,7 +143,7 @@ def run_sweep(
     try:
         if pending:
             run = {"serial": _serial, "pool": _pool, "dask": _dask}[engine]
-            run(book, pending, workers or 1, scheduler)
+            run(book, pending, workers or 1, client)
     finally:  # also after Ctrl-C: the page shows what ran
         from fishexp import report
 
@@ -145,7 +156,7 @@ def _case_dir(book: _Book, case: Case) -> str:
     return str(book.out / "cases" / case.key)
 
 
-def _serial(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+def _serial(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
     command = book.sweep.spec.command
     for case in pending:
         try:
@@ -156,7 +167,7 @@ def _serial(book: _Book, pending: list[Case], workers: int, scheduler: str | Non
         book.record(case, result)
 
 
-def _pool(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
     import concurrent.futures as cf
 
     command = book.sweep.spec.command
@@ -181,21 +192,17 @@ def _pool(book: _Book, pending: list[Case], workers: int, scheduler: str | None)
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _dask(book: _Book, pending: list[Case], workers: int, scheduler: str | None) -> None:
+def _dask(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
     from dask.distributed import as_completed
 
     command = book.sweep.spec.command
-    client = dask_client(scheduler or "")
+    client.run(warm_worker)
+    futures = {client.submit(run_case_in_worker, c.config, command, _case_dir(book, c), pure=False): c
+               for c in pending}
     try:
-        client.run(warm_worker)
-        futures = {client.submit(run_case_in_worker, c.config, command, _case_dir(book, c), pure=False): c
-                   for c in pending}
-        try:
-            for future in as_completed(futures):
-                book.record(futures[future], future_result(future))
-        except KeyboardInterrupt:
-            (book.out / STOP_MARKER).touch()
-            client.cancel(list(futures))
-            raise
-    finally:
-        client.close()
+        for future in as_completed(futures):
+            book.record(futures[future], future_result(future))
+    except KeyboardInterrupt:
+        (book.out / STOP_MARKER).touch()
+        client.cancel(list(futures))
+        raise

@@ -184,6 +184,18 @@ def test_scheduler_address_must_look_like_one(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "tcp://" in result.stderr
 
 
+def test_an_unreachable_scheduler_is_bad_input_and_writes_nothing(tmp_path: Path) -> None:
+    pytest.importorskip("dask.distributed")
+    with socket.socket() as sock:  # a free port nobody listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    out = tmp_path / "o"
+    result = runner.invoke(app, ["sweep", str(smoke_sweep(tmp_path)), "--scheduler", f"tcp://127.0.0.1:{port}",
+                                 "--out", str(out), "-q"])
+    assert result.exit_code == 2 and "cannot connect" in result.stderr
+    assert not out.exists()
+
+
 def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n")
     out = tmp_path / "out"
