@@ -313,7 +313,7 @@ def _dataframe(cols: Columns) -> Any:
     try:
         import pandas as pd  # type: ignore[import-untyped]
     except ImportError:
-        raise ImportError("to_pandas needs pandas: pip install pandas") from None
+        raise ImportError("to_pandas needs pandas: pip install 'fishexp[pandas]'") from None
     return pd.DataFrame(cols)
 
 

@@ -71,6 +71,15 @@ def test_api_results_equal_a_cli_run(cli_run: Path) -> None:
     np.testing.assert_array_equal(track.columns()["X"], data.track.columns()["X"])
 
 
+def test_to_pandas_gives_the_csv_columns(cli_run: Path) -> None:
+    data = fishexp.read_run(cli_run)
+    for result, name in ((data.plan, "plan.csv"), (data.track, "track.csv")):
+        assert result is not None
+        frame, files = result.to_pandas(), read_csv(cli_run / name)
+        assert list(frame.columns) == list(files) and len(frame) == len(files["t"])
+        np.testing.assert_array_equal(frame["X"].to_numpy(), files["X"])
+
+
 def test_plot_returns_the_axes_it_drew_on(cli_run: Path) -> None:
     from matplotlib.figure import Figure
 
