@@ -21,11 +21,11 @@ __all__ = ["ExploreResult", "PlanResult", "RunData", "TrackResult", "explore", "
            "read_run", "run", "track"]
 
 
-def load_spec(path: str | Path, overrides: Sequence[str] | None = None) -> ExperimentSpec:
+def load_spec(path: str | Path, overrides: Sequence[str] | str | None = None) -> ExperimentSpec:
     """Read and validate a spec file; ``overrides`` are ``"key.path=VALUE"`` strings (VALUE is
-    YAML), as ``--set`` takes them. Raises :class:`fishexp.InputError` with one message per
-    problem."""
-    return config.load_spec(path, list(overrides or []))
+    YAML), as ``--set`` takes them (a single string is one override). Raises
+    :class:`fishexp.InputError` with one message per problem."""
+    return config.load_spec(path, overrides)
 
 
 def plan(spec: ExperimentSpec, callback: Callable[[dict[str, float]], None] | None = None) -> PlanResult:

@@ -153,6 +153,24 @@ def test_track_refuses_a_failed_or_missing_plan(experiments: Path, tmp_path: Pat
     assert result.exit_code == 2 and "no such file" in result.stderr
 
 
+def test_track_takes_a_plan_made_with_the_same_planning_settings(experiments: Path, tmp_path: Path) -> None:
+    smoke = str(experiments / "smoke.yaml")
+    plan = tmp_path / "plan"
+    assert runner.invoke(app, ["plan", smoke, "--out", str(plan), "-q"]).exit_code == 0
+    # Another tracker (and worker count) on the same plan: fine, and the run repeats from its config.
+    ok = tmp_path / "ok"
+    result = runner.invoke(app, ["track", smoke, "--plan", str(plan), "--set", "track.horizon=0.3",
+                                 "--set", "plan.workers=1", "--out", str(ok), "-q"])
+    assert result.exit_code == 0, result.output
+    assert (ok / "plan.csv").read_text() == (plan / "plan.csv").read_text()
+    # Another plan section: its config.yaml would not repeat the run.
+    bad = tmp_path / "bad"
+    result = runner.invoke(app, ["track", smoke, "--plan", str(plan), "--set", "plan.harmonics=6",
+                                 "--out", str(bad)])
+    assert result.exit_code == 2 and "plan.harmonics (8 there, 6 here)" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not bad.exists()
+
+
 def test_shell_completion_completes_commands_and_leaves_paths_to_the_shell() -> None:
     import os
     import subprocess

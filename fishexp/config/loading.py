@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,12 +30,14 @@ def validate_data(
         raise InputError(format_errors(exc, source, data, lines or {}, overridden or set())) from None
 
 
-def load_spec(path: Path | str, overrides: list[str] | None = None) -> ExperimentSpec:
+def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None) -> ExperimentSpec:
     """Read, override and validate a spec file (:class:`~fishexp.errors.InputError` with one
-    line per problem otherwise)."""
+    line per problem otherwise). ``overrides``: ``KEY=VALUE`` strings as ``--set`` takes them
+    (one string is one override)."""
     path = Path(path)
     data, lines = read_yaml(path)
-    data, touched = apply_overrides(data, list(overrides or []))
+    items = [overrides] if isinstance(overrides, str) else list(overrides or [])
+    data, touched = apply_overrides(data, items)
     return validate_data(data, str(path), lines, path.parent, touched)
 
 

@@ -4,6 +4,7 @@ through the same code path."""
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from typing import Any
 
 import yaml
@@ -29,6 +30,17 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> tuple[str, ...]:
         node = child
     node[parts[-1]] = value
     return parts
+
+
+def flatten_dotted(data: Any, prefix: str = "") -> dict[str, Any]:
+    """The leaves of nested mappings under their dotted keys (``{"plan": {"dt": 0.1}}`` ->
+    ``{"plan.dt": 0.1}``); lists are leaves."""
+    if isinstance(data, Mapping):
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(flatten_dotted(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: data}
 
 
 def apply_overrides(

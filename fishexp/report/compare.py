@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ import numpy as np
 import yaml
 
 from fishexp import plots
+from fishexp.config.overrides import flatten_dotted
 from fishexp.csvio import read_csv
 from fishexp.errors import InputError
 from fishexp.report import html as h
@@ -43,15 +43,6 @@ class Comparison:
         return out
 
 
-def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(data, Mapping):
-        out: dict[str, Any] = {}
-        for k, v in data.items():
-            out.update(_flat(v, f"{prefix}{k}."))
-        return out
-    return {prefix[:-1]: data}
-
-
 def compare_runs(dirs: list[Path]) -> Comparison:
     """Read the runs; InputError when fewer than two or one is not a run directory."""
     if len(dirs) < 2:
@@ -65,7 +56,7 @@ def compare_runs(dirs: list[Path]) -> Comparison:
             infos.append(json.loads((p / "run.json").read_text(encoding="utf-8")))
             mp = p / "metrics.json"
             metrics.append(json.loads(mp.read_text(encoding="utf-8")) if mp.is_file() else {})
-            configs.append(_flat(yaml.safe_load((p / "config.yaml").read_text(encoding="utf-8"))))
+            configs.append(flatten_dotted(yaml.safe_load((p / "config.yaml").read_text(encoding="utf-8"))))
         except (OSError, ValueError, yaml.YAMLError) as exc:
             raise InputError(f"{p}: cannot be read: {exc}") from None
     names = [p.name for p in paths]

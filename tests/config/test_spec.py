@@ -139,6 +139,10 @@ def test_set_overrides_nested_keys_parsed_as_yaml(tmp_path: Path) -> None:
     assert s.plan.dt == 0.05 and s.track.Q == (1.0, 2.0, 3.0) and s.model.params.L == 0.1
 
 
+def test_one_override_may_be_a_plain_string(tmp_path: Path) -> None:
+    assert load_spec(write(tmp_path, "name: t\n"), "plan.harmonics=6").plan.harmonics == 6
+
+
 def test_set_with_bad_key_or_value_says_set(tmp_path: Path) -> None:
     path = write(tmp_path, "name: t\n")
     assert problems(path, ["plan.bogus=1"]) == ["--set: plan.bogus: unknown key"]
