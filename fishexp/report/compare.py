@@ -72,32 +72,45 @@ def compare_runs(dirs: list[Path]) -> Comparison:
 
 
 def compare_figure(cmp: Comparison) -> Any:
-    """Paths (closed loop solid, plan dashed) and position errors over time, one colour per run."""
+    """Paths (closed loop or exploration solid, plan dashed) and errors over time (tracking:
+    the position error; exploration: the estimated hotspot's distance to the true one, at each
+    replan), one colour per run."""
     fig, (ax_path, ax_err) = plots._subplots(2, 1, figsize=(10, 7.5), height_ratios=(1.4, 1))
     for i, (path, name) in enumerate(zip(cmp.runs, cmp.names, strict=True)):
         colour = f"C{i}"
-        track = read_csv(path / "track.csv") if (path / "track.csv").is_file() else None
-        plan = read_csv(path / "plan.csv") if (path / "plan.csv").is_file() else None
-        if plan is not None:
+        files = {f: read_csv(path / f) for f in ("plan.csv", "track.csv", "explore.csv", "replans.csv")
+                 if (path / f).is_file()}
+        if "plan.csv" in files:
+            plan = files["plan.csv"]
             ax_path.plot(plan["X"], plan["Y"], "--", color=colour, lw=1.0, alpha=0.8, label=f"{name}: plan")
-        if track is not None:
+        if "track.csv" in files:
+            track = files["track.csv"]
             ax_path.plot(track["X"], track["Y"], "-", color=colour, lw=1.4, label=f"{name}: closed loop")
             ax_err.semilogy(track["t"], np.maximum(np.hypot(track["e_X"], track["e_Y"]), 1e-6),
-                            color=colour, lw=1.2, label=name)
+                            color=colour, lw=1.2, label=f"{name}: position")
+        if "explore.csv" in files:
+            explored = files["explore.csv"]
+            ax_path.plot(explored["X"], explored["Y"], "-", color=colour, lw=1.2, label=f"{name}: explored")
+        if "replans.csv" in files:
+            replans = files["replans.csv"]
+            ax_err.semilogy(replans["t"], np.maximum(replans["hotspot_error_m"], 1e-6), "o-", ms=3,
+                            color=colour, lw=1.2, label=f"{name}: hotspot estimate")
     ax_path.set(xlabel="X [m]", ylabel="Y [m]", title="paths")
     ax_path.set_aspect("equal", adjustable="datalim")
-    ax_path.legend(fontsize=8, loc="best")
-    ax_err.set(xlabel="t [s]", ylabel="|position error| [m]", title="tracking error")
+    ax_err.set(xlabel="t [s]", ylabel="error [m]", title="tracking error (position) / exploration "
+                                                         "error (hotspot estimate)")
     ax_err.grid(alpha=0.3, which="both")
-    if ax_err.lines:
-        ax_err.legend(fontsize=8)
+    for ax in (ax_path, ax_err):
+        if ax.lines:  # (an empty legend is a matplotlib warning on the terminal)
+            ax.legend(fontsize=8, loc="best")
     return fig
 
 
 def comparison_rows(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
-    """The metrics table as text: one column per run, then the differences to the first."""
+    """The metrics table as text: one column per run, then the differences to the first; the
+    first row is each run's status (an interrupted or failed run has few metrics)."""
     header = ["metric", *cmp.names, *(f"{n} - {cmp.names[0]}" for n in cmp.names[1:])]
-    rows = []
+    rows = [["status", *(str(info.get("status", "?")) for info in cmp.info), *([""] * (len(cmp.names) - 1))]]
     for key, values in cmp.metrics.items():
         diffs = cmp.differences(key)
         rows.append([key, *(format_value(v) for v in values),
@@ -106,8 +119,21 @@ def comparison_rows(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
 
 
 def comparison_csv_columns(cmp: Comparison) -> dict[str, list[str]]:
-    header, rows = comparison_rows(cmp)
+    """``compare.csv``: the same table at full precision (``repr`` of floats), a missing value
+    empty, so the file re-derives what the table shows."""
+    header = ["metric", *cmp.names, *(f"{n} - {cmp.names[0]}" for n in cmp.names[1:])]
+    rows = [["status", *(str(info.get("status", "")) for info in cmp.info), *([""] * (len(cmp.names) - 1))]]
+    rows += [[key, *(_exact(v) for v in values), *(_exact(d) for d in cmp.differences(key))]
+             for key, values in cmp.metrics.items()]
     return {name: [r[i] for r in rows] for i, name in enumerate(header)}
+
+
+def _exact(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float | np.floating) and not isinstance(value, bool):
+        return repr(float(value))
+    return str(value)
 
 
 def compare_report_html(cmp: Comparison, figure_png: Path | None, out: Path) -> str:
@@ -119,8 +145,9 @@ def compare_report_html(cmp: Comparison, figure_png: Path | None, out: Path) -> 
                                                                              strict=True))
     body = [f"<h1>compare {len(cmp.runs)} runs</h1>", f'<p class="sub">{runs}</p>']
     if figure_png is not None and figure_png.is_file():
-        body.append(h.figure(h.embedded_png(figure_png), "Paths (plans dashed, closed loops solid) and "
-                             "position errors over time, one colour per run."))
+        body.append(h.figure(h.embedded_png(figure_png), "Paths (plans dashed, closed loops and explorations "
+                             "solid) and errors over time (tracking: position; exploration: the "
+                             "hotspot estimate at each replan), one colour per run."))
     body.append("<h2>Metrics</h2>")
     body.append(h.table(header, rows, numeric=[False] + [True] * (len(header) - 1)))
     body.append("<h2>Config keys that differ</h2>")

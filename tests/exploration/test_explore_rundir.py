@@ -180,3 +180,26 @@ def test_read_run_show_and_plot_work_on_an_explore_run(runs: tuple[Path, Path], 
     assert (copy / "figures" / "explore_path.png").is_file()
     check_page(copy)
     assert math.isfinite(float(data.explore.metrics["map_rmse_final"]))
+
+
+def test_compare_draws_explorations_and_keeps_full_precision(runs: tuple[Path, Path], tmp_path: Path) -> None:
+    from fishexp.report.compare import compare_figure, compare_runs
+
+    out = tmp_path / "cmp"
+    result = runner.invoke(app, ["compare", str(runs[0]), str(runs[1]), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "Warning" not in result.output  # (an empty legend warned on the terminal)
+    fig = compare_figure(compare_runs(list(runs)))
+    paths, errors = fig.axes
+    assert len(paths.lines) == 2 and len(errors.lines) == 2  # explored paths, hotspot errors
+    rows = {r["metric"]: r for r in read_csv_rows(out / "compare.csv")}
+    assert rows["status"][runs[0].name] == "ok"
+    metrics = json.loads((runs[0] / "metrics.json").read_text())
+    assert float(rows["explore.map_rmse_final"][runs[0].name]) == metrics["explore"]["map_rmse_final"]
+
+
+def read_csv_rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
