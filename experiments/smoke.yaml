@@ -1,4 +1,7 @@
-# A small, fast version of the paper experiment for CI and sweep tests (seconds, not minutes).
+# A small, fast version of the paper experiment for CI and sweep tests (seconds, not minutes),
+# with paper.yaml's departures (alpha inputs, the u box on u(alpha), the plant's K_moment law in
+# the plan): with the printed paper's u inputs the tracker could not follow the plan (final error
+# 47 cm). The u-input path stays covered by the tests (tests/test_outputs.py, "smoke-u").
 name: smoke
 seed: 0
 model:
@@ -9,8 +12,12 @@ pdf:
   kind: gaussian
   mean: [3.0, 1.0]
   cov: [[0.15, 0.0], [0.0, 0.09]]
+constraints:
+  u_box_in_alpha: true
 plan:
-  inputs: u
+  inputs: alpha
+  k_moment: plant
+  u_box_margin: [0.0, 0.1]
   horizon: 2.0                        # 20 samples
   dt: 0.1
   substeps: 8
@@ -20,7 +27,7 @@ plan:
   initial_state: {X: 2.5, Y: 0.8, psi: 0.3, vx: 0.5, alpha0_deg: 0.0, alpha_a_deg: 2.0}
   max_iterations: 15
 track:
-  inputs: u
+  inputs: alpha
   horizon: 0.5
   sample_time: 0.1
   substeps: 10                        # fast paper-literal fish: RK4 needs h <= 0.01 s

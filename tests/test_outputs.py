@@ -32,12 +32,17 @@ SMALL_PHYSICAL = [
 ]
 
 
+#: The printed paper's (u1, u2) inputs in plan and tracker (smoke.yaml plans in alpha).
+SMOKE_U = ["plan.inputs=u", "track.inputs=u", "constraints.u_box_in_alpha=false", "plan.k_moment=simplified",
+           "plan.u_box_margin=null"]
+
+
 # ----------------------------------------------------------------------------- fixtures
-@pytest.fixture(scope="module", params=["smoke", "physical"])
+@pytest.fixture(scope="module", params=["smoke", "smoke-u", "physical"])
 def run_dir(request, tmp_path_factory) -> tuple[Path, object]:
     out = tmp_path_factory.mktemp(request.param) / "run"
-    spec_path = REPO / "experiments" / f"{request.param}.yaml"
-    overrides = SMALL_PHYSICAL if request.param == "physical" else []
+    spec_path = REPO / "experiments" / f"{request.param.removesuffix('-u')}.yaml"
+    overrides = {"physical": SMALL_PHYSICAL, "smoke-u": SMOKE_U}.get(request.param, [])
     args = ["run", str(spec_path), "--out", str(out), "-q"]
     for o in overrides:
         args += ["--set", o]
