@@ -24,19 +24,22 @@ def format_errors(
     key was overridden on the command line). Pydantic's locations (which may include union tags
     and field names instead of aliases) are mapped onto the path in ``data``."""
     problems = []
-    for err in exc.errors(include_url=False):
-        path: list[str] = []
-        node: Any = data
-        for part in err["loc"]:
-            key = str(part)
-            if isinstance(node, Mapping) and key in node:
-                path.append(key)
-                node = node[key]
-            elif isinstance(node, list) and isinstance(part, int) and part < len(node):
-                path.append(key)
-                node = node[part]
-            elif err["type"] in ("extra_forbidden", "missing") and part == err["loc"][-1]:
-                path.append(key)
+    errors = exc.errors(include_url=False)
+    alternatives: dict[tuple[str, ...], list[str]] = {}  # path -> union members that failed
+    for err in errors:
+        path, _, tag = _mapped(err, data)
+        if tag is not None:
+            alternatives.setdefault(tuple(path), []).append(tag)
+    merged: set[tuple[str, ...]] = set()
+    for err in errors:
+        path, node, tag = _mapped(err, data)
+        if tag is not None and len(alternatives[tuple(path)]) > 1:
+            # `Q: [1, 1]` fails every member of `float | tuple[float, float, float]`: one problem.
+            if tuple(path) in merged:
+                continue
+            merged.add(tuple(path))
+            err = {**err, "msg": "expected " + " or ".join(_member(t) for t in alternatives[tuple(path)]),
+                   "type": "union"}
         msg = err["msg"].removeprefix("Value error, ")
         tagged = PATH_TAG.match(msg)
         if tagged:
@@ -49,7 +52,9 @@ def format_errors(
             if isinstance(node, Mapping) and "kind" in node:
                 path.append("kind")
         keypath = ".".join(path) or "(top level)"
-        if any(tuple(path[: len(p)]) == p for p in overridden):
+        # Overridden: the key itself, a key above it, or (`--set track.Q.0=5` on a missing list)
+        # one below it.
+        if any(tuple(path[: len(p)]) == p or (path and p[: len(path)] == tuple(path)) for p in overridden):
             where = "--set"
         else:
             line = next((lines[tuple(path[:n])] for n in range(len(path), 0, -1)
@@ -57,3 +62,41 @@ def format_errors(
             where = f"{source}:{line}"
         problems.append(f"{where}: {keypath}: {msg}")
     return problems
+
+
+def _mapped(err: Any, data: Mapping[str, Any]) -> tuple[list[str], Any, str | None]:
+    """The error's location as a path in ``data``, the value there, and the union member the
+    location names when nothing below that member is in ``data`` (an alternative of a
+    scalar-or-list union such as ``float | tuple[float, float, float]``), else None."""
+    path: list[str] = []
+    node: Any = data
+    tag: str | None = None
+    for part in err["loc"]:
+        key = str(part)
+        if isinstance(node, Mapping) and key in node:
+            path.append(key)
+            node = node[key]
+            tag = None  # the member's own fields are in the data: not an alternative
+        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+            path.append(key)
+            node = node[part]
+            tag = None
+        elif err["type"] in ("extra_forbidden", "missing") and part == err["loc"][-1]:
+            if not (tag is not None and isinstance(node, list)):  # (a tuple member's item: no key)
+                path.append(key)
+                tag = None
+        elif isinstance(part, str) and tag is None:
+            tag = part
+    return path, node, tag
+
+
+def _member(tag: str) -> str:
+    """A union member's type as a user reads it."""
+    names = {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false"}
+    if tag in names:
+        return names[tag]
+    if tag.startswith("tuple[") and tag.endswith("]"):
+        items = [t.strip() for t in tag[6:-1].split(",")]
+        if items and all(t == items[0] for t in items) and items[0] in ("float", "int"):
+            return f"a list of {len(items)} numbers"
+    return tag

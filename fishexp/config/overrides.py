@@ -15,20 +15,32 @@ from fishexp.errors import InputError
 
 def set_dotted(data: dict[str, Any], key: str, value: Any) -> tuple[str, ...]:
     """Set ``data[a][b]... = value`` for ``key = "a.b..."`` in place, creating missing mappings;
-    returns the key's parts. ``ValueError`` when the key is malformed or passes through a value
-    that is not a mapping."""
+    an integer part indexes an existing list (``pdf.components.0.weight``). Returns the key's
+    parts. ``ValueError`` when the key is malformed or passes through a value that is neither."""
     parts = tuple(key.strip().split("."))
     if not key.strip() or any(not part for part in parts):
         raise ValueError(f"{key!r} is not a dotted key like plan.dt")
-    node = data
-    for i, part in enumerate(parts[:-1]):
-        child = node.get(part)
-        if child is None:
-            child = node[part] = {}
-        elif not isinstance(child, dict):
-            raise ValueError(f"{'.'.join(parts[: i + 1])} is not a mapping")
-        node = child
-    node[parts[-1]] = value
+    node: Any = data
+    for i, part in enumerate(parts):
+        last = i == len(parts) - 1
+        where = ".".join(parts[:i])
+        if isinstance(node, list):
+            if not (part.isdigit() and int(part) < len(node)):
+                raise ValueError(f"{where} is a list of {len(node)}: {part!r} is not an index in it")
+            if last:
+                node[int(part)] = value
+            else:
+                node = node[int(part)]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+            else:
+                child = node.get(part)
+                if child is None:
+                    child = node[part] = {}
+                node = child
+        else:
+            raise ValueError(f"{where} is not a mapping or a list")
     return parts
 
 

@@ -81,6 +81,7 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
         ("plan:\n  harmonics: true\n", 2, "plan.harmonics", "got a boolean"),
+        ("track:\n  Q: [1, 1]\n", 2, "track.Q", "expected a number or a list of 3 numbers"),
         ("track:\n  duration: false\n", 2, "track.duration", "got a boolean"),
         ("constraints:\n  alpha0_deg: [true, 30]\n", 2, "constraints.alpha0_deg", "got a boolean"),
     ],
@@ -205,3 +206,22 @@ def test_set_dotted_is_the_one_path_for_overrides() -> None:
         set_dotted(data, "plan..dt", 1)
     with pytest.raises(InputError, match=r"--set name\.first=1: name is not a mapping"):
         apply_overrides(data, ["name.first=1"])
+    # Integer parts index lists: a mixture component's weight.
+    data = {"pdf": {"components": [{"weight": 1.0}, {"weight": 2.0}]}}
+    assert set_dotted(data, "pdf.components.1.weight", 5.0) == ("pdf", "components", "1", "weight")
+    assert data["pdf"]["components"] == [{"weight": 1.0}, {"weight": 5.0}]
+    set_dotted(data, "pdf.components.0", {"weight": 3.0})
+    assert data["pdf"]["components"][0] == {"weight": 3.0}
+    with pytest.raises(ValueError, match="list of 2: '2' is not an index"):
+        set_dotted(data, "pdf.components.2.weight", 1.0)
+
+
+def test_set_reaches_list_elements_and_their_errors_point_at_set(experiments: Path) -> None:
+    mixture = experiments / "mixture.yaml"
+    base = load_spec(mixture)
+    spec = load_spec(mixture, ["pdf.components.0.weight=0.9"])
+    assert spec.pdf.components[0].weight == 0.9
+    assert spec.pdf.components[1:] == base.pdf.components[1:]
+    assert problems(mixture, ["pdf.components.0.weight=-1"])[0].startswith("--set: pdf.components.0.weight:")
+    # A list index below a key the file does not have: still --set's fault.
+    assert problems(experiments / "smoke.yaml", ["track.Q.0=5"])[0].startswith("--set: track.Q")
