@@ -99,7 +99,19 @@ def plan_columns(t: np.ndarray, z: np.ndarray, w: np.ndarray, inputs: Inputs) ->
     return {k: np.asarray(cols[k], dtype=float) for k in PLAN_COLUMNS}
 
 
-@dataclass(frozen=True, eq=False)
+def _repr(obj: Any, rows: Columns, keys: tuple[str, ...]) -> str:
+    """A short repr: the table's size, headline metrics and the spec's name (the arrays and
+    the whole spec would fill a screen)."""
+    n = len(next(iter(rows.values()))) if rows else 0
+    parts = [f"{n} rows x {len(rows)} columns"]
+    parts += [f"{k}={obj.metrics[k]:.6g}" if isinstance(obj.metrics[k], float) else f"{k}={obj.metrics[k]!r}"
+              for k in keys if k in obj.metrics]
+    if obj.spec is not None:
+        parts.append(f"spec={obj.spec.name!r}")
+    return f"{type(obj).__name__}({', '.join(parts)})"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
 class PlanResult:
     """An ergodic plan (SPEC §4): ``plan.csv``, ``plan_iterations.csv`` and the ``plan`` metrics.
 
@@ -118,6 +130,9 @@ class PlanResult:
         its: Columns = {k: np.array([h[k] for h in solution.history], dtype=float)
                         for k in ITERATION_COLUMNS}
         return cls(plan_columns(solution.t, solution.z, solution.w, inputs), its, dict(metrics), spec)
+
+    def __repr__(self) -> str:
+        return _repr(self, self.data, ("objective", "ergodic_metric", "iterations", "converged"))
 
     def columns(self) -> Columns:
         """The ``plan.csv`` columns, name -> array (copies)."""
@@ -186,7 +201,7 @@ def solver_columns(sol: ClosedLoopSolution) -> dict[str, np.ndarray]:
     return out
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class TrackResult:
     """A closed loop against the plant (SPEC §5): ``track.csv``, ``track_solver.csv`` and the
     ``track`` metrics; ``plan`` is the plan it tracked."""
@@ -201,6 +216,10 @@ class TrackResult:
     def from_solution(cls, solution: ClosedLoopSolution, metrics: dict[str, Any],
                       plan: PlanResult | None = None, spec: ExperimentSpec | None = None) -> TrackResult:
         return cls(track_columns(solution), solver_columns(solution), dict(metrics), plan, spec)
+
+    def __repr__(self) -> str:
+        return _repr(self, self.data, ("rmse_position", "rmse_position_late", "final_position_error",
+                                       "solver_failures"))
 
     def columns(self) -> Columns:
         """The ``track.csv`` columns, name -> array (copies)."""
@@ -241,7 +260,7 @@ class TrackResult:
 
 
 # ----------------------------------------------------------------------------- explore
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class ExploreResult:
     """An online exploration (SPEC §10): ``explore.csv`` (one row per plant step), ``readings.csv``,
     ``replans.csv`` (one row per replan and one at the end), ``maps.npz`` (the truth, and the
@@ -265,6 +284,9 @@ class ExploreResult:
         readings = {k: np.asarray(solution.readings[k], dtype=float) for k in READING_COLUMNS}
         maps = {k: np.asarray(solution.maps[k], dtype=float) for k in MAP_KEYS}
         return cls(data, readings, reps, maps, dict(solution.metrics), spec)
+
+    def __repr__(self) -> str:
+        return _repr(self, self.data, ("time_to_localize_s", "hotspot_error_final_m", "map_rmse_final"))
 
     def columns(self) -> Columns:
         """The ``explore.csv`` columns, name -> array (copies)."""
@@ -318,7 +340,7 @@ def _dataframe(cols: Columns) -> Any:
 
 
 # ----------------------------------------------------------------------------- a run directory
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, repr=False)
 class RunData:
     """A run directory read back (:func:`read_run`)."""
 
@@ -331,6 +353,12 @@ class RunData:
     simulation: Columns | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     explore: ExploreResult | None = None
+
+    def __repr__(self) -> str:
+        parts = [repr(str(self.path)), f"status={self.info.get('status')!r}", f"spec={self.spec.name!r}"]
+        parts += [f"{k}={v!r}" for k, v in (("plan", self.plan), ("track", self.track),
+                                            ("explore", self.explore)) if v is not None]
+        return f"RunData({', '.join(parts)})"
 
 
 def read_run(path: Path | str) -> RunData:

@@ -80,6 +80,14 @@ def test_to_pandas_gives_the_csv_columns(cli_run: Path) -> None:
         np.testing.assert_array_equal(frame["X"].to_numpy(), files["X"])
 
 
+def test_results_print_as_one_short_line(cli_run: Path) -> None:
+    data = fishexp.read_run(cli_run)
+    text = repr(data)
+    assert "\n" not in text and len(text) < 600 and "array(" not in text
+    assert repr(data.plan).startswith(f"PlanResult({len(data.plan.data['t'])} rows x 13 columns, objective=")
+    assert "rmse_position=" in repr(data.track) and "status='ok'" in text
+
+
 def test_plot_returns_the_axes_it_drew_on(cli_run: Path) -> None:
     from matplotlib.figure import Figure
 
