@@ -10,10 +10,16 @@ import numpy as np
 
 def read_grid_file(path: Path) -> np.ndarray:
     """The 2-D float array of a grid file (at least 2x2); ValueError says what is wrong."""
+    if path.is_dir():
+        raise ValueError(f"grid file {path} is a directory")
     if not path.is_file():
         raise ValueError(f"grid file {path} does not exist")
     try:
         if path.suffix == ".npy":
+            with path.open("rb") as f:
+                magic = f.read(6)
+            if magic != b"\x93NUMPY":  # np.load would call a text file "pickled data"
+                raise ValueError("not a NumPy .npy file (np.save writes one)")
             values = np.load(path, allow_pickle=False)
         elif path.suffix == ".csv":
             values = np.loadtxt(path, delimiter=",", ndmin=2)

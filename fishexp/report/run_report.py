@@ -84,7 +84,10 @@ def run_report_html(run_dir: Path, info: Mapping[str, Any] | None = None) -> str
             f'<p class="sub">fishexp {h.esc(info.get("command", "?"))} &middot; '
             f'{h.esc(info.get("start_time", ""))} &middot; wall {h.esc(info.get("wall_time_s"))} s</p>']
     if status != "ok":
-        body.append(f'<div class="error"><strong>This run {h.esc(status)}.</strong> '
+        said = {"failed": "This run failed.", "interrupted": "This run was interrupted.",
+                "running": "This run is still running, or its process was killed."}.get(
+                    status, f"This run's status is {status}.")
+        body.append(f'<div class="error"><strong>{h.esc(said)}</strong> '
                     f'{h.esc(info.get("error") or "no error was recorded")}</div>')
     head = headline_rows(metrics)
     if head:

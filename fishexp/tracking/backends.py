@@ -237,7 +237,7 @@ class RtiBackend(Backend):
         w_new = self._res[0].copy()
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w_new)))
         lam_out = {"lam_x": self._res[1].copy(), "lam_g": self._res[2].copy()}
-        return w_new, lam_out, ok, str(st.get("return_status", "")), 1, float(self._res[3][0])
+        return w_new, lam_out, ok, _hpipm_status(st.get("return_status")), 1, float(self._res[3][0])
 
 
 def _gen_function(fun: Any, path: Path) -> None:
@@ -256,3 +256,15 @@ def build_backend(problem: ControlProblem, options: NmpcOptions) -> Backend:
         cls = RtiBackend if options.solver == "rti" else NlpBackend
         _SOLVER_CACHE[key] = cls(problem, options)
     return _SOLVER_CACHE[key]
+
+
+#: hpipm's return codes (``hpipm_status``), named as track_solver.csv shows them.
+_HPIPM = {0: "Success", 1: "Max_Iterations", 2: "Min_Step", 3: "NaN_Solution", 4: "Inconsistent_Equality"}
+
+
+def _hpipm_status(code: Any) -> str:
+    """``hpipm_Success`` etc. for an integer code (IPOPT's statuses are words; a bare 0 was not)."""
+    try:
+        return f"hpipm_{_HPIPM.get(int(code), str(int(code)))}"
+    except (TypeError, ValueError):
+        return f"hpipm_{code}"

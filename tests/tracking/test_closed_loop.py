@@ -249,9 +249,12 @@ def test_three_solvers_agree():
 
 def test_paper_scenario_tracks_with_u_inputs():
     case = paper(solver="rti", duration=2.0)
-    m = case.metrics(case.run())
+    res = case.run()
+    m = case.metrics(res)
     assert m["solver_failures"] == 0
     assert m["rmse_position_late"] < 0.03
+    # The QP's status is a word in track_solver.csv, as IPOPT's are (it was a bare 0).
+    assert {r["status"] for r in res.solver_log} == {"hpipm_Success"}
 
 
 # ---------------------------------------------------------------------------- outputs
