@@ -12,15 +12,19 @@ from fishexp.rundir import atomic_write_text
 from fishexp.sweep.spec import Sweep
 
 
-def flatten(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
-    """``{"plan": {"ergodic_metric": 1}}`` -> ``{"plan.ergodic_metric": 1.0}`` (numbers only)."""
-    flat: dict[str, float] = {}
+def flatten(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, float | int]:
+    """``{"plan": {"ergodic_metric": 0.5, "iterations": 9}}`` -> ``{"plan.ergodic_metric": 0.5,
+    "plan.iterations": 9}`` (numbers only: integers stay integers, booleans become 0 / 1 so
+    that every column of ``summary.csv`` stays numeric and sortable)."""
+    flat: dict[str, float | int] = {}
     for key, value in metrics.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping):
             flat.update(flatten(value, f"{name}."))
-        elif isinstance(value, bool | int | float):
-            flat[name] = float(value)
+        elif isinstance(value, bool | int):
+            flat[name] = int(value)
+        elif isinstance(value, float):
+            flat[name] = value
     return flat
 
 

@@ -210,3 +210,11 @@ def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
     assert (case / "figures" / "tracking.png").is_file()
     assert "track.rmse_position" in runner.invoke(app, ["show", str(case)]).output
     assert runner.invoke(app, ["show", str(tmp_path)]).exit_code == 2
+
+
+def test_summary_keeps_integers_and_writes_flags_as_0_or_1() -> None:
+    from fishexp.sweep import flatten
+
+    flat = flatten({"plan": {"iterations": 9, "converged": True, "objective": 0.5}, "seed": 3})
+    assert flat == {"plan.iterations": 9, "plan.converged": 1, "plan.objective": 0.5, "seed": 3}
+    assert isinstance(flat["plan.iterations"], int) and type(flat["plan.converged"]) is int
