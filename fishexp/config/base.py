@@ -26,31 +26,66 @@ def at_path(path: str, message: str) -> ValueError:
     return ValueError(f"[{path}] {message}")
 
 
-class Spec(BaseModel):
-    """Frozen, unknown keys refused, defaults validated, no NaN or infinity anywhere."""
+class Boolean:
+    """Stands in for a YAML ``true``/``false`` given where a number is expected. Pydantic's lax
+    mode would read it as 1 or 0 (`plan.harmonics: true` gave K = 1); no validator accepts this
+    object, so pydantic reports the key ("Input should be a valid integer") together with every
+    other problem of the model."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
+    def __init__(self, value: bool) -> None:
+        self.value = value
+
+    def __repr__(self) -> str:
+        return "true" if self.value else "false"
+
+
+class NoBoolAsNumber(BaseModel):
+    """Booleans refused in number fields (also inside lists and mappings of numbers)."""
 
     @model_validator(mode="before")
     @classmethod
     def _no_bool_as_number(cls, data: Any) -> Any:
-        # Pydantic's lax mode reads `true` as 1 in a number field (`plan.harmonics: true` gave
-        # K = 1); a boolean is only valid where the field itself is one. (A model validator:
-        # pydantic allows no before-validator on the discriminator fields.)
-        if isinstance(data, dict):
-            for name, v in data.items():
-                field = cls.model_fields.get(name) if isinstance(name, str) else None
-                if field is not None and _has_bool(v) and not _accepts_bool(field.annotation):
-                    raise at_path(name, "expected a number, got a boolean (true/false)")
-        return data
+        # (A model validator: pydantic allows no before-validator on discriminator fields.)
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for name, v in data.items():
+            field = cls.model_fields.get(name) if isinstance(name, str) else None
+            if field is not None and _wants_numbers(field.annotation):
+                out[name] = _marked(v)
+        return out
 
 
-def _has_bool(v: Any) -> bool:
-    return isinstance(v, bool) or (isinstance(v, list | tuple) and any(_has_bool(x) for x in v))
+def _marked(v: Any) -> Any:
+    if isinstance(v, bool):
+        return Boolean(v)
+    if isinstance(v, list | tuple):
+        return [_marked(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _marked(x) for k, x in v.items()}
+    return v
 
 
-def _accepts_bool(tp: Any) -> bool:
-    return tp is bool or tp is Any or any(_accepts_bool(a) for a in typing.get_args(tp))
+def _wants_numbers(tp: Any) -> bool:
+    """``tp`` holds numbers, no booleans and no nested model (which checks its own fields)."""
+    seen: list[Any] = []
+
+    def walk(t: Any) -> None:
+        seen.append(t)
+        for a in typing.get_args(t):
+            walk(a)
+
+    walk(tp)
+    if any(t is bool or t is Any or (isinstance(t, type) and issubclass(t, BaseModel)) for t in seen):
+        return False
+    return any(t is float or t is int for t in seen)
+
+
+class Spec(NoBoolAsNumber):
+    """Frozen, unknown keys refused, defaults validated, no NaN or infinity anywhere, no
+    boolean read as a number."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
 
 
 def ordered(v: Pair, what: str = "bounds") -> Pair:

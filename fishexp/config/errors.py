@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
 
 from pydantic import ValidationError
 
-from fishexp.config.base import PATH_TAG
+from fishexp.config.base import PATH_TAG, Boolean
 
 Lines = Mapping[tuple[str, ...], int]
 
@@ -38,9 +39,11 @@ def format_errors(
             if tuple(path) in merged:
                 continue
             merged.add(tuple(path))
-            err = {**err, "msg": "expected " + " or ".join(_member(t) for t in alternatives[tuple(path)]),
-                   "type": "union"}
+            members = dict.fromkeys(_member(t) for t in alternatives[tuple(path)])  # (ordered, unique)
+            err = {**err, "msg": "expected " + " or ".join(members), "type": "union"}
         msg = err["msg"].removeprefix("Value error, ")
+        if isinstance(err.get("input"), Boolean):
+            msg += f", got {err['input']!r}"
         tagged = PATH_TAG.match(msg)
         if tagged:
             path.extend(tagged.group(1).split("."))
@@ -64,6 +67,10 @@ def format_errors(
     return problems
 
 
+#: How pydantic names the members of a union of plain types in an error's location.
+_TYPE_TAG = re.compile(r"^(float|int|str|bool|none|(list|tuple|dict)\[.*\])$")
+
+
 def _mapped(err: Any, data: Mapping[str, Any]) -> tuple[list[str], Any, str | None]:
     """The error's location as a path in ``data``, the value there, and the union member the
     location names when nothing below that member is in ``data`` (an alternative of a
@@ -85,8 +92,8 @@ def _mapped(err: Any, data: Mapping[str, Any]) -> tuple[list[str], Any, str | No
             if not (tag is not None and isinstance(node, list)):  # (a tuple member's item: no key)
                 path.append(key)
                 tag = None
-        elif isinstance(part, str) and tag is None:
-            tag = part
+        elif isinstance(part, str) and tag is None and _TYPE_TAG.match(part):
+            tag = part  # (other skipped parts: a discriminated union's tag, a filled-in default)
     return path, node, tag
 
 

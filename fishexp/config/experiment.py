@@ -60,20 +60,24 @@ class ExperimentSpec(Spec):
             plan["inputs"] = default_inputs
         data["plan"] = plan
         track = dict(data.get("track") or {})
-        if track.get("inputs") is None:
+        # Copied only when valid: an invalid plan value is reported once, at plan's key.
+        if track.get("inputs") is None and plan["inputs"] in ("alpha", "u"):
             track["inputs"] = plan["inputs"]
         # State the time defaults explicitly, so config.yaml says what ran. Raw values that are
         # not numbers are left for the field validators to report.
         fields = TrackSpec.model_fields
-        num = (int, float)
+
+        def number(v: object) -> bool:  # (a boolean is reported at its own key, not copied)
+            return isinstance(v, int | float) and not isinstance(v, bool)
+
         tp = track.get("horizon", fields["horizon"].default)
         delta = track.get("sample_time", fields["sample_time"].default)
         horizon = plan.get("horizon", PlanSpec.model_fields["horizon"].default)
-        if track.get("control_horizon") is None and isinstance(tp, num):
+        if track.get("control_horizon") is None and number(tp) and tp > 0:
             track["control_horizon"] = tp
-        if track.get("sim_dt") is None and isinstance(delta, num) and delta > 0:
+        if track.get("sim_dt") is None and number(delta) and delta > 0:
             track["sim_dt"] = delta / 20
-        if track.get("duration") is None and isinstance(horizon, num):
+        if track.get("duration") is None and number(horizon) and horizon > 0:
             track["duration"] = horizon
         data["track"] = track
         return data

@@ -4,6 +4,7 @@ through the same code path."""
 from __future__ import annotations
 
 import copy
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -25,7 +26,7 @@ def set_dotted(data: dict[str, Any], key: str, value: Any) -> tuple[str, ...]:
         last = i == len(parts) - 1
         where = ".".join(parts[:i])
         if isinstance(node, list):
-            if not (part.isdigit() and int(part) < len(node)):
+            if not (re.fullmatch(r"[0-9]+", part) and int(part) < len(node)):  # (not "²".isdigit())
                 raise ValueError(f"{where} is a list of {len(node)}: {part!r} is not an index in it")
             if last:
                 node[int(part)] = value

@@ -13,15 +13,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator
 
 from fishexp.config import format_errors, read_yaml, set_dotted, validate_data
+from fishexp.config.base import NoBoolAsNumber
 from fishexp.errors import InputError
 
 Command = Literal["plan", "track", "run", "explore"]
 
 
-class SweepSpec(BaseModel):
+class SweepSpec(NoBoolAsNumber):
     """A sweep file."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True, allow_inf_nan=False)

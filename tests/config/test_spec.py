@@ -80,10 +80,13 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
         ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
-        ("plan:\n  harmonics: true\n", 2, "plan.harmonics", "got a boolean"),
+        ("plan:\n  harmonics: true\n", 2, "plan.harmonics", "valid integer, got true"),
         ("track:\n  Q: [1, 1]\n", 2, "track.Q", "expected a number or a list of 3 numbers"),
-        ("track:\n  duration: false\n", 2, "track.duration", "got a boolean"),
-        ("constraints:\n  alpha0_deg: [true, 30]\n", 2, "constraints.alpha0_deg", "got a boolean"),
+        ("track:\n  duration: false\n", 2, "track.duration", "valid number, got false"),
+        ("constraints:\n  alpha0_deg: [true, 30]\n", 2, "constraints.alpha0_deg.0", "got true"),
+        ("track:\n  mismatch:\n    params: {m_b: true}\n", 3, "track.mismatch.params.m_b", "got true"),
+        ("plan:\n  horizon: true\n", 2, "plan.horizon", "got true"),  # (not copied to track.duration)
+        ("plan:\n  inputs: x\n", 2, "plan.inputs", "'alpha' or 'u'"),  # (nor to track.inputs)
     ],
 )
 def test_each_rule_names_file_line_and_key(tmp_path: Path, body: str, line: int, key: str,
@@ -95,6 +98,11 @@ def test_each_rule_names_file_line_and_key(tmp_path: Path, body: str, line: int,
     assert where == f"{path}:{line + 1}"
     assert keypath == key
     assert words in message
+
+
+def test_a_boolean_hides_no_other_problem_of_its_section(tmp_path: Path) -> None:
+    found = problems(write(tmp_path, "name: t\nplan:\n  substeps: true\n  dt: -1\n"))
+    assert sorted(p.split(": ")[1] for p in found) == ["plan.dt", "plan.substeps"]
 
 
 def test_booleans_stay_valid_where_the_field_is_one(tmp_path: Path) -> None:

@@ -70,6 +70,13 @@ def test_an_invalid_grid_value_is_refused_before_anything_runs(tmp_path: Path) -
     assert not out.exists()
 
 
+def test_a_boolean_is_no_repeat_count(tmp_path: Path) -> None:
+    path = tmp_path / "r.yaml"
+    path.write_text(f"base: {REPO / 'experiments' / 'smoke.yaml'}\nrepeats: true\n")
+    with pytest.raises(InputError, match=r"repeats: Input should be a valid integer, got true"):
+        load_sweep(path)
+
+
 def test_unknown_key_in_grid_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"plan\.bogus: case 0"):
         load_sweep(smoke_sweep(tmp_path, "  plan.bogus: [1]\n"))
