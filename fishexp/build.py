@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import replace
@@ -161,6 +162,32 @@ def plan_options(spec: ExperimentSpec) -> PtoOptions | DirectOptions:
                              starts=p.starts, workers=p.workers)
     return PtoOptions(descent=p.descent, max_iterations=p.max_iterations, tolerance=p.tolerance,
                       starts=p.starts, jit=p.jit, workers=p.workers)
+
+
+def plans_alike(a: ExperimentSpec, b: ExperimentSpec) -> bool:
+    """Whether the two specs pose the same planning problem to the same planner settings (so
+    they give the same plan): the problem's every field, and the plan options but the
+    execution settings (``plan.workers``, ``plan.jit``). Keys the planner never reads (the
+    tracker's boxes, say) may differ."""
+    pa, pb = a.plan, b.plan
+    settings = ("method", "descent", "max_iterations", "tolerance", "starts")
+    if any(getattr(pa, k) != getattr(pb, k) for k in settings):
+        return False
+    qa, qb = plan_problem(a), plan_problem(b)
+    return all(_same(getattr(qa, f.name), getattr(qb, f.name)) for f in dataclasses.fields(qa))
+
+
+def _same(x: Any, y: Any) -> bool:
+    from fishexp.ergodic import ErgodicBasis
+
+    if isinstance(x, ErgodicBasis) and isinstance(y, ErgodicBasis):
+        return x.K == y.K and x.size == y.size
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return type(x) is type(y) and all(_same(getattr(x, f.name), getattr(y, f.name))
+                                          for f in dataclasses.fields(x))
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return bool(np.shape(x) == np.shape(y) and np.array_equal(x, y))
+    return bool(x == y)
 
 
 def control_problem(spec: ExperimentSpec) -> ControlProblem:

@@ -106,7 +106,7 @@ def validate(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None) -> None:
     from fishexp.config import load_spec
 
     s = _guard(lambda: load_spec(spec, set_ or []))
-    typer.echo(f"{spec}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
+    _say(f"{spec}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
                f"track {s.track.solver}/{s.track.inputs})")
 
 
@@ -115,7 +115,7 @@ def schema() -> None:
     """Print the JSON schema of a spec (for editors)."""
     from fishexp.config import ExperimentSpec
 
-    typer.echo(json.dumps(ExperimentSpec.model_json_schema(), indent=2))
+    _say(json.dumps(ExperimentSpec.model_json_schema(), indent=2))
 
 
 @app.command()
@@ -233,5 +233,5 @@ def plot(run_dir: RunDirArg) -> None:
     from fishexp import commands
 
     files = _guard(lambda: commands.plot(run_dir))
-    typer.echo(f"{len(files)} figures in {Path(run_dir) / 'figures'}")
+    _say(f"{len(files)} figures in {Path(run_dir) / 'figures'}")
 

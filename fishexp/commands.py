@@ -60,6 +60,24 @@ def progress_bar(label: str, quiet: bool, detail: bool = False) -> Iterator[Call
             progress.stop()
 
 
+def _stdout_console() -> Any:
+    """A rich console on stdout (wide when piped) that survives a closed pipe: rich's own
+    handler exits with status 1 after the command's files are written; here the reader has
+    just left, and stdout goes to /dev/null."""
+    import os
+    import sys
+
+    from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+
+    return _Console() if sys.stdout.isatty() else _Console(width=250)
+
+
 def _iteration_echo(echo: Echo) -> Callable[[dict[str, float]], None]:
     def show(rec: dict[str, float]) -> None:
         echo(f"  plan iter {int(rec['iteration']):3d}  J {rec['objective']:.6g}"
@@ -107,7 +125,8 @@ def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[st
         return run(spec_path, overrides, out, argv, echo, quiet, command="track")
     spec = load_spec(spec_path, overrides)
     with progress_bar("NMPC", quiet) as update:
-        path, result = pipeline.track_run(spec, plan_dir, out, argv, Hooks(progress=update), str(spec_path))
+        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"))
+        path, result = pipeline.track_run(spec, plan_dir, out, argv, hooks, str(spec_path))
     echo(_summary(None, result.metrics))
     return path
 
@@ -171,9 +190,7 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
 def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> None:
     """Print a run's status and metrics, or a sweep's summary table."""
     import json
-    import sys
 
-    from rich.console import Console
     from rich.table import Table
 
     from fishexp.csvio import read_csv
@@ -181,7 +198,7 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
 
     run_dir = Path(run_dir)
     # Piped output (files, grep, tests) gets wide lines rather than folded headers.
-    console = Console() if sys.stdout.isatty() else Console(width=250)
+    console = _stdout_console()
     if (run_dir / "summary.csv").is_file():
         import yaml
 
@@ -223,15 +240,13 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
 
 def compare(dirs: list[Path], out: Path | None, argv: list[str]) -> Path:
     """``fishexp compare``: print the runs' metrics side by side and write the comparison."""
-    import sys
 
-    from rich.console import Console
     from rich.table import Table
 
     from fishexp.report.compare import comparison_rows
 
     path, cmp = pipeline.compare_run(list(dirs), out, argv)
-    console = Console() if sys.stdout.isatty() else Console(width=250)
+    console = _stdout_console()
     header, rows = comparison_rows(cmp)
     table = Table(*header, title="metrics")
     for row in rows:

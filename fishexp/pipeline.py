@@ -238,44 +238,52 @@ def read_plan_dir(plan_dir: Path, spec: ExperimentSpec | None = None) -> PlanRes
     status = read_run_status(plan_dir)
     if status != "ok":
         raise InputError(f"{plan_dir}/run.json: status is {status!r}; track only a plan whose run is ok")
-    if spec is not None:
-        _check_planned_with(plan_dir, spec)
     result = PlanResult.read(plan_dir, {}, spec)
     if len(result.data["t"]) < 2:
         raise InputError(f"{plan_dir / 'plan.csv'}: not a plan (fewer than 2 rows)")
     return result
 
 
-#: The sections that make a plan: a tracking run whose spec differs in them from the plan's run
-#: would record a config.yaml that does not repeat it (`track.mismatch` models a plant mismatch).
+#: The sections whose differing keys a refusal lists (what may change the plan).
 _PLAN_SECTIONS = ("model", "domain", "pdf", "constraints", "plan")
-_SAME_PLAN_ANY_VALUE = frozenset({"plan.workers"})  # the plan is the same for any worker count
 
 
-def _check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> None:
-    """InputError unless ``plan_dir``'s plan was made with ``spec``'s planning sections."""
+def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
+    """InputError unless ``plan_dir``'s plan is the one ``spec`` would make (the same planning
+    problem and planner settings, :func:`fishexp.build.plans_alike`): otherwise the tracking
+    run's config.yaml would not repeat it. Returns a warning when the plan's own config.yaml
+    cannot be read any more (a moved grid file, a key of an older fishexp): then nothing is
+    checked."""
     from fishexp.config import load_spec
     from fishexp.config.overrides import flatten_dotted
 
     config = plan_dir / "config.yaml"
-    if not config.is_file():
-        raise InputError(f"{config}: no such file (the plan's run directory records its spec there)")
-    theirs, ours = load_spec(config).resolved(), spec.resolved()
-    a = flatten_dotted({k: theirs[k] for k in _PLAN_SECTIONS})
-    b = flatten_dotted({k: ours[k] for k in _PLAN_SECTIONS})
-    differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k) and k not in _SAME_PLAN_ANY_VALUE]
-    if differ:
-        shown = ", ".join(f"{k} ({a.get(k)!r} there, {b.get(k)!r} here)" for k in differ[:3])
-        more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
-        raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {shown}{more}; "
-                         f"track it with its own {config} (or --set the same values)")
+    try:
+        theirs = load_spec(config)
+    except InputError as exc:
+        return (f"--plan {plan_dir}: cannot check that the plan matches this spec ({exc.problems[0]}); "
+                "tracking it as it is")
+    if build.plans_alike(theirs, spec):
+        return None
+    a = flatten_dotted({k: theirs.resolved()[k] for k in _PLAN_SECTIONS})
+    b = flatten_dotted({k: spec.resolved()[k] for k in _PLAN_SECTIONS})
+    differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)] or ["(the planning problem)"]
+    shown = ", ".join(f"{k} ({a.get(k)!r} there, {b.get(k)!r} here)" if k in a or k in b else k
+                      for k in differ[:3])
+    more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
+    raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {shown}{more}; "
+                     f"track it with its own {config} (or --set the same values)")
 
 
 @_interruptible
 def track_run(spec: ExperimentSpec, plan_dir: Path, out: Path | None, argv: list[str],
               hooks: Hooks = NO_HOOKS, source: str = "<spec>") -> tuple[Path, TrackResult]:
-    """``fishexp track --plan RUN_DIR``: NMPC tracking of a written plan."""
+    """``fishexp track --plan RUN_DIR``: NMPC tracking of a written plan (one ``spec`` would
+    make: :func:`check_planned_with`)."""
     plan = read_plan_dir(plan_dir, spec)
+    unchecked = check_planned_with(Path(plan_dir), spec)
+    if unchecked is not None and hooks.warn is not None:
+        hooks.warn(unchecked)
     tracking = _tracking(spec, source)
     run = open_run(spec, out)
     with run.running("track", argv, spec.seed, _report(run)):

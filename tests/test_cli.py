@@ -107,6 +107,13 @@ def test_a_closed_pipe_does_not_fail_the_run(experiments: Path, tmp_path: Path) 
     assert "Error" not in stderr
     assert json.loads((out / "run.json").read_text())["status"] == "ok"
     assert (out / "plan.csv").is_file()
+    # The same for the commands that print rich tables or long text (rich exits 1 on its own).
+    for args in (["show", str(out)], ["schema"]):
+        proc = subprocess.Popen([sys.executable, "-m", "fishexp", *args], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE)
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.close()
+        assert proc.wait(timeout=120) == 0, (args, proc.stderr.read().decode())
 
 
 def test_simulate_rejects_inputs_outside_the_box(experiments: Path, tmp_path: Path) -> None:
@@ -159,8 +166,10 @@ def test_track_takes_a_plan_made_with_the_same_planning_settings(experiments: Pa
     assert runner.invoke(app, ["plan", smoke, "--out", str(plan), "-q"]).exit_code == 0
     # Another tracker (and worker count) on the same plan: fine, and the run repeats from its config.
     ok = tmp_path / "ok"
+    # (du1 bounds u's rate, which this alpha-input planner never reads.)
     result = runner.invoke(app, ["track", smoke, "--plan", str(plan), "--set", "track.horizon=0.3",
-                                 "--set", "plan.workers=1", "--out", str(ok), "-q"])
+                                 "--set", "plan.workers=1", "--set", "constraints.du1=[-2, 2]",
+                                 "--out", str(ok), "-q"])
     assert result.exit_code == 0, result.output
     assert (ok / "plan.csv").read_text() == (plan / "plan.csv").read_text()
     # Another plan section: its config.yaml would not repeat the run.
@@ -169,6 +178,10 @@ def test_track_takes_a_plan_made_with_the_same_planning_settings(experiments: Pa
                                  "--out", str(bad)])
     assert result.exit_code == 2 and "plan.harmonics (8 there, 6 here)" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not bad.exists()
+    # A plan whose config.yaml cannot be read any more: tracked, with a warning that says so.
+    (plan / "config.yaml").unlink()
+    result = runner.invoke(app, ["track", smoke, "--plan", str(plan), "--out", str(tmp_path / "w")])
+    assert result.exit_code == 0 and "warning: --plan" in result.output and "cannot check" in result.output
 
 
 def test_shell_completion_completes_commands_and_leaves_paths_to_the_shell() -> None:

@@ -264,6 +264,8 @@ _HPIPM = {0: "Success", 1: "Max_Iterations", 2: "Min_Step", 3: "NaN_Solution", 4
 
 def _hpipm_status(code: Any) -> str:
     """``hpipm_Success`` etc. for an integer code (IPOPT's statuses are words; a bare 0 was not)."""
+    if code is None:
+        return ""
     try:
         return f"hpipm_{_HPIPM.get(int(code), str(int(code)))}"
     except (TypeError, ValueError):
