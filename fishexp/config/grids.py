@@ -27,7 +27,10 @@ def read_grid_file(path: Path) -> np.ndarray:
             raise ValueError(f"grid file {path}: expected a .npy or .csv file")
     except (OSError, ValueError) as exc:
         raise ValueError(f"grid file {path} cannot be read: {exc}") from None
-    values = np.asarray(values, dtype=float)
+    try:
+        values = np.asarray(values, dtype=float)
+    except (TypeError, ValueError) as exc:  # a structured or text array
+        raise ValueError(f"grid file {path}: not an array of numbers ({exc})") from None
     if values.ndim != 2 or min(values.shape) < 2:
         raise ValueError(f"grid file {path}: expected a 2-D array of at least 2x2 (rows Y, columns X), "
                          f"got shape {values.shape}")

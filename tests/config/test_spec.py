@@ -116,6 +116,8 @@ def test_grid_file_rules(tmp_path: Path) -> None:
     (tmp_path / "ok.csv").write_text("\n".join(",".join("1" for _ in range(4)) for _ in range(3)))
     assert "non-negative" in problems(write(tmp_path, "pdf: {kind: grid, file: neg.npy}\n"))[0]
     assert "2-D array" in problems(write(tmp_path, "pdf: {kind: grid, file: flat.npy}\n"))[0]
+    np.save(tmp_path / "records.npy", np.zeros((3, 3), dtype=[("a", float), ("b", int)]))
+    assert "not an array of numbers" in problems(write(tmp_path, "pdf: {kind: grid, file: records.npy}\n"))[0]
     (tmp_path / "text.npy").write_text("1,2\n3,4\n")
     (tmp_path / "folder.npy").mkdir()
     assert "not a NumPy .npy file" in problems(write(tmp_path, "pdf: {kind: grid, file: text.npy}\n"))[0]
