@@ -194,8 +194,10 @@ def sweep(
     from fishexp import commands
 
     path, rows = _guard(lambda: commands.sweep(sweep_file, out, workers, scheduler, quiet))
-    failed = sum(1 for r in rows.values() if r["status"] != "ok")
-    _say(f"results in {path} ({len(rows) - failed} ok, {failed} failed)")
+    counts = {s: sum(1 for r in rows.values() if r["status"] == s) for s in ("ok", "failed", "interrupted")}
+    failed = len(rows) - counts["ok"]
+    _say(f"results in {path} ({counts['ok']} ok, {counts['failed']} failed"
+         + (f", {counts['interrupted']} interrupted)" if counts["interrupted"] else ")"))
     if failed:
         raise typer.Exit(1)
 

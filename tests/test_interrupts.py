@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -70,15 +71,24 @@ def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> N
     assert not (out / "track.csv").exists()
 
 
-@pytest.mark.parametrize(("workers", "group"), [(1, True), (2, True), (2, False)])
+def _as_a_background_job() -> None:
+    """SIGINT ignored, as a job started with ``&`` from a script has it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize(("workers", "group", "start"), [(1, True, _as_from_a_terminal),
+                                                         (2, True, _as_from_a_terminal),
+                                                         (2, False, _as_from_a_terminal),
+                                                         (2, True, _as_a_background_job)],
+                         ids=["1-group", "2-group", "2-main", "2-group-background"])
 def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resumes(
-        tmp_path: Path, workers: int, group: bool) -> None:
+        tmp_path: Path, workers: int, group: bool, start: Any) -> None:
     # Four small cases (a few planner iterations, one second of closed loop).
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
                                   "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
     out = tmp_path / "out"
     cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=_as_from_a_terminal,
+    proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=start,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
     def one_ok_and_one_running() -> bool:
@@ -93,6 +103,11 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
     assert "interrupted" in states.values() and "failed" not in states.values()
     summary = read_csv(out / "summary.csv")
     assert "interrupted" in set(summary["status"]) and "failed" not in set(summary["status"])
+    # The summary says what each case's own run.json says (queued cases: pending, no directory;
+    # a case stopped while its directory was being created may have no run.json yet).
+    said = dict(zip(summary["case"], summary["status"], strict=True))
+    assert all(said[k] == v for k, v in states.items() if v is not None), (said, states)
+    assert all(s == "pending" for k, s in said.items() if k not in states), (said, states)
     finished = [k for k, s in states.items() if s == "ok"]
     before = {k: (out / "cases" / k / "run.json").stat().st_mtime_ns for k in finished}
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

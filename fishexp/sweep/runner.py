@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
+from fishexp import interrupts
 from fishexp.errors import InputError
 from fishexp.rundir import atomic_write_text, read_run_status
 from fishexp.sweep.engines import (
@@ -120,7 +121,11 @@ def run_sweep(
     # Connect first: an unreachable scheduler is bad input and must leave no directory behind.
     client = dask_client(scheduler or "") if engine == "dask" else None
     try:
-        return _run_into(sweep, out, engine, workers, client, progress)
+        # Ctrl-C handled here as in a single run, also when this process was started with
+        # SIGINT ignored (a background job): else the workers, whose cases handle it, would stop
+        # their cases and go on with the queued ones while this process never stopped.
+        with interrupts.catching():
+            return _run_into(sweep, out, engine, workers, client, progress)
     finally:
         if client is not None:
             client.close()
@@ -185,11 +190,25 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
         try:
             for future in cf.as_completed(running, timeout=INTERRUPT_GRACE_S):
                 book.record(futures[future], future_result(future))
+                recorded.add(future)
         except cf.TimeoutError:
-            pass  # still running: their run.json says running; a re-run starts them afresh
+            pass
+        for future in running:  # not back in time: the case's own run.json says how it ended
+            if future not in recorded:
+                _record_from_disk(book, futures[future])
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _record_from_disk(book: _Book, case: Case) -> None:
+    """Record a case whose worker has not answered from its ``run.json``; one still running
+    (or never started) stays pending, and a re-run starts it afresh."""
+    case_dir = Path(_case_dir(book, case))
+    status = read_run_status(case_dir)
+    if status in ("ok", "failed", "interrupted"):
+        error = _read_json(case_dir / "run.json").get("error")
+        book.record(case, {"status": status, "metrics": None, "error": error})
 
 
 def _dask(book: _Book, pending: list[Case], workers: int, client: Any) -> None:

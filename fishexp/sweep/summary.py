@@ -14,8 +14,8 @@ from fishexp.sweep.spec import Sweep
 
 def flatten(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, float | int]:
     """``{"plan": {"ergodic_metric": 0.5, "iterations": 9}}`` -> ``{"plan.ergodic_metric": 0.5,
-    "plan.iterations": 9}`` (numbers only: integers stay integers, booleans become 0 / 1 so
-    that every column of ``summary.csv`` stays numeric and sortable)."""
+    "plan.iterations": 9}`` (numbers only: integers stay integers, booleans become 0 / 1 and a
+    null NaN, so that every column of ``summary.csv`` stays numeric and sortable)."""
     flat: dict[str, float | int] = {}
     for key, value in metrics.items():
         name = f"{prefix}{key}"
@@ -25,6 +25,8 @@ def flatten(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, float | i
             flat[name] = int(value)
         elif isinstance(value, float):
             flat[name] = value
+        elif value is None:  # e.g. a hotspot never localised: the column stays, as NaN
+            flat[name] = float("nan")
     return flat
 
 
