@@ -148,6 +148,8 @@ def _explore_metrics(run_dir: Path) -> dict[str, Any]:
 
 
 #: The metrics a sweep figure shows, when present.
+#: Sweep metrics where more is better (the report marks their highest value); lower for the rest.
+HIGHER_IS_BETTER = frozenset({"explore.readings_near_hotspot", "explore.realtime_factor"})
 SWEEP_METRICS = ("plan.ergodic_metric", "plan.objective", "plan.solve_time_s", "track.rmse_position",
                  "track.rmse_position_late", "track.solve_time_median_s", "track.ergodic_metric",
                  "explore.time_to_localize_s", "explore.readings_near_hotspot",

@@ -10,7 +10,7 @@ import yaml
 
 from fishexp.csvio import read_csv
 from fishexp.report import html as h
-from fishexp.report.figures import SWEEP_METRICS
+from fishexp.report.figures import HIGHER_IS_BETTER, SWEEP_METRICS
 from fishexp.report.formatting import format_value
 from fishexp.rundir import atomic_write_text
 
@@ -30,12 +30,14 @@ def sweep_report_html(sweep_dir: Path) -> str:
             f'<p class="sub">{len(cases)} cases of {h.esc(spec.get("command", "run"))} on '
             f'{h.esc(spec.get("base", "?"))}: '
             + ", ".join(f"{h.status_badge(s)} {n}" for s, n in counts.items()) + "</p>"]
-    # The best (lowest) ok value of each metric is marked.
-    best: dict[str, int] = {}
+    # The best ok value of each metric is marked (every case that ties with it), lowest or
+    # highest as the metric reads.
+    best: dict[str, set[int]] = {}
     for m in metrics:
         vals = np.array([v if status[i] == "ok" else np.nan for i, v in enumerate(summary[m])], float)
         if np.isfinite(vals).any():
-            best[m] = int(np.nanargmin(vals))
+            top = np.nanmax(vals) if m in HIGHER_IS_BETTER else np.nanmin(vals)
+            best[m] = {int(i) for i in np.flatnonzero(vals == top)}
     header = ["case", *swept, "status", *metrics, "report"]
     rows = []
     for i, case in enumerate(cases):
@@ -43,12 +45,14 @@ def sweep_report_html(sweep_dir: Path) -> str:
                  h.status_badge(status[i])]
         for m in metrics:
             text = h.esc(format_value(summary[m][i]))
-            cells.append(f"<strong>{text} &#9733;</strong>" if best.get(m) == i else text)
+            cells.append(f"<strong>{text} &#9733;</strong>" if i in best.get(m, ()) else text)
         report = Path("cases") / str(case) / "report.html"
         cells.append(h.link(report.as_posix(), "report") if (sweep_dir / report).is_file() else "")
         rows.append(cells)
     body.append("<h2>Cases</h2>")
-    body.append("<p>&#9733; marks the lowest value of a metric among the cases that ran ok.</p>")
+    body.append("<p>&#9733; marks the best value of a metric among the cases that ran ok: the highest "
+                f"for {', '.join(sorted(m for m in HIGHER_IS_BETTER if m in metrics)) or 'none of these'}, "
+                "the lowest for the others.</p>")
     body.append(h.table([c for c in header if c in ("case", "status", "report", *metrics) or c in summary],
                         rows, raw=True))
     errors = [(cases[i], str(summary["error"][i])) for i in range(len(cases))

@@ -128,6 +128,23 @@ def test_plot_redraws_the_report(runs: tuple[Path, Path], tmp_path: Path) -> Non
     check_page(copy)
 
 
+def test_the_sweep_page_marks_the_best_value_each_way_and_every_tie(tmp_path: Path) -> None:
+    import re
+
+    from fishexp.csvio import csv_text
+    from fishexp.report.sweep_report import sweep_report_html
+
+    (tmp_path / "sweep.yaml").write_text("base: x.yaml\ncommand: explore\ngrid: {seed: [1, 2, 3]}\n")
+    (tmp_path / "summary.csv").write_text(csv_text({
+        "case": ["a", "b", "c"], "index": [0, 1, 2], "seed": [1, 2, 3], "status": ["ok", "ok", "failed"],
+        "explore.realtime_factor": [1416.8, 2063.9, 9999.0],      # higher is better; c failed
+        "explore.hotspot_error_final_m": [0.05, 0.05, 0.01],      # a tie among the ok cases
+        "error": ["", "", "boom"]}))
+    rows = re.findall(r"<tr>(.*?)</tr>", sweep_report_html(tmp_path), re.S)[1:4]  # the cases
+    starred = [re.findall(r"<strong>([^<]*) &#9733;</strong>", r) for r in rows]
+    assert starred == [["0.05"], ["0.05", "2063.9"], []]
+
+
 def test_a_sweep_report_links_every_case(tmp_path: Path) -> None:
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  plan.max_iterations: [4]\n"
                                   "  track.duration: [1.0]\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -222,6 +223,8 @@ def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
 def test_summary_keeps_integers_and_writes_flags_as_0_or_1() -> None:
     from fishexp.sweep import flatten
 
-    flat = flatten({"plan": {"iterations": 9, "converged": True, "objective": 0.5}, "seed": 3})
+    flat = flatten({"plan": {"iterations": 9, "converged": True, "objective": 0.5}, "seed": 3,
+                    "explore": {"time_to_localize_s": None}})
+    assert math.isnan(flat.pop("explore.time_to_localize_s"))  # null: the column stays, NaN
     assert flat == {"plan.iterations": 9, "plan.converged": 1, "plan.objective": 0.5, "seed": 3}
     assert isinstance(flat["plan.iterations"], int) and type(flat["plan.converged"]) is int
