@@ -18,7 +18,10 @@ HEADLINE: dict[str, tuple[str, ...]] = {
 
 
 def format_value(value: Any) -> str:
-    """A metric as text: floats to 6 significant digits, everything else as Python prints it."""
+    """A metric as text: floats to 6 significant digits, a null as a dash (e.g. a hotspot never
+    localised), everything else as Python prints it."""
+    if value is None:
+        return "\u2014"
     if isinstance(value, bool | np.bool_):
         return str(bool(value))
     if isinstance(value, float | np.floating):

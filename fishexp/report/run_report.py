@@ -89,6 +89,10 @@ def run_report_html(run_dir: Path, info: Mapping[str, Any] | None = None) -> str
                     status, f"This run's status is {status}.")
         body.append(f'<div class="error"><strong>{h.esc(said)}</strong> '
                     f'{h.esc(info.get("error") or "no error was recorded")}</div>')
+    plan_m = metrics.get("plan")  # (the CLI warns on the terminal; the page says it too)
+    if isinstance(plan_m, Mapping) and plan_m.get("converged") is False:
+        body.append(f'<div class="error"><strong>The plan did not converge</strong> within '
+                    f'{h.esc(plan_m.get("iterations"))} iterations: it is the best iterate found.</div>')
     head = headline_rows(metrics)
     if head:
         body.append(h.cards([(k, format_value(v)) for k, v in head]))

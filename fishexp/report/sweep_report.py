@@ -26,7 +26,8 @@ def sweep_report_html(sweep_dir: Path) -> str:
     cases = list(summary.get("case", []))
     status = [str(s) for s in summary.get("status", [])]
     counts = {s: status.count(s) for s in dict.fromkeys(status)}
-    body = [f"<h1>sweep {h.esc(sweep_dir.name)}</h1>",
+    title = str(spec.get("name") or sweep_dir.name)
+    body = [f"<h1>sweep {h.esc(title)}</h1>",
             f'<p class="sub">{len(cases)} cases of {h.esc(spec.get("command", "run"))} on '
             f'{h.esc(spec.get("base", "?"))}: '
             + ", ".join(f"{h.status_badge(s)} {n}" for s, n in counts.items()) + "</p>"]
@@ -67,7 +68,7 @@ def sweep_report_html(sweep_dir: Path) -> str:
     links = " &middot; ".join(h.link(f) for f in ("summary.csv", "sweep.yaml"))
     body.append(f"<h2>Files</h2><p>{links}</p>")
     body.append("<h2>Sweep</h2>" + h.pre((sweep_dir / "sweep.yaml").read_text(encoding="utf-8")))
-    return h.page(f"fishexp sweep {sweep_dir.name}", body)
+    return h.page(f"fishexp sweep {title}", body)
 
 
 def write_sweep_report(sweep_dir: Path) -> Path:

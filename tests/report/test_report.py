@@ -91,6 +91,9 @@ def test_a_run_report_is_self_contained_and_complete(runs: tuple[Path, Path]) ->
         assert csv in page.links
     info = json.loads((run / "run.json").read_text())
     assert (info["status"] == "ok" and info["git_commit"] is None) or str(info["git_commit"]) in text
+    # smoke.yaml's plan stops at its 15-iteration cap: the page says so before the figures.
+    assert json.loads((run / "metrics.json").read_text())["plan"]["converged"] is False
+    assert text.index("The plan did not converge") < text.index("Figures")
 
 
 def test_the_animation_is_small_and_can_be_turned_off(runs: tuple[Path, Path], tmp_path: Path) -> None:
