@@ -18,6 +18,9 @@ from collections.abc import Iterator
 from types import FrameType
 
 _REQUESTED = threading.Event()
+#: Nesting of :func:`catching` (a sweep's serial cases run inside the sweep's own): only the
+#: outermost clears the request, so a second Ctrl-C while the sweep cleans up is still ignored.
+_DEPTH = [0]
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
@@ -38,12 +41,16 @@ def catching() -> Iterator[None]:
         yield
         return
     previous = signal.signal(signal.SIGINT, _handler)
-    _REQUESTED.clear()
+    if _DEPTH[0] == 0:
+        _REQUESTED.clear()
+    _DEPTH[0] += 1
     try:
         yield
     finally:
+        _DEPTH[0] -= 1
         signal.signal(signal.SIGINT, previous)
-        _REQUESTED.clear()
+        if _DEPTH[0] == 0:
+            _REQUESTED.clear()
 
 
 def check() -> None:

@@ -34,3 +34,20 @@ def test_a_second_interrupt_while_unwinding_is_ignored() -> None:
             signal.getsignal(signal.SIGINT)
             cleaned = True
     assert cleaned
+
+
+def test_a_second_interrupt_after_a_nested_block_is_still_ignored() -> None:
+    # A sweep's serial case runs in its own catching() inside the sweep's: the case's exit must
+    # not forget the first Ctrl-C, or the second would interrupt the sweep's closing report.
+    reported = False
+    with pytest.raises(KeyboardInterrupt), interrupts.catching():
+        try:
+            with interrupts.catching():  # the case
+                os.kill(os.getpid(), signal.SIGINT)
+                signal.getsignal(signal.SIGINT)
+        finally:
+            os.kill(os.getpid(), signal.SIGINT)  # during the sweep's clean-up
+            signal.getsignal(signal.SIGINT)
+            reported = True
+    assert reported
+    interrupts.check()  # after the outermost block the request is gone

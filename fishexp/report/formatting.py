@@ -18,10 +18,10 @@ HEADLINE: dict[str, tuple[str, ...]] = {
 
 
 def format_value(value: Any) -> str:
-    """A metric as text: floats to 6 significant digits, a null as a dash (e.g. a hotspot never
-    localised), everything else as Python prints it."""
-    if value is None:
-        return "\u2014"
+    """A metric as text: floats to 6 significant digits, a null (or NaN) as a dash (e.g. a
+    hotspot never localised), everything else as Python prints it."""
+    if value is None or (isinstance(value, float | np.floating) and np.isnan(value)):
+        return "\u2014"  # (a sweep's summary.csv holds a null as NaN)
     if isinstance(value, bool | np.bool_):
         return str(bool(value))
     if isinstance(value, float | np.floating):

@@ -51,9 +51,10 @@ def sweep_report_html(sweep_dir: Path) -> str:
         cells.append(h.link(report.as_posix(), "report") if (sweep_dir / report).is_file() else "")
         rows.append(cells)
     body.append("<h2>Cases</h2>")
-    body.append("<p>&#9733; marks the best value of a metric among the cases that ran ok: the highest "
-                f"for {', '.join(sorted(m for m in HIGHER_IS_BETTER if m in metrics)) or 'none of these'}, "
-                "the lowest for the others.</p>")
+    higher = ", ".join(sorted(m for m in HIGHER_IS_BETTER if m in metrics))
+    body.append("<p>&#9733; marks the best value of a metric among the cases that ran ok: "
+                + (f"the highest for {higher}, the lowest for the others" if higher else "the lowest")
+                + ".</p>")
     body.append(h.table([c for c in header if c in ("case", "status", "report", *metrics) or c in summary],
                         rows, raw=True))
     errors = [(cases[i], str(summary["error"][i])) for i in range(len(cases))
