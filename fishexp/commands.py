@@ -156,7 +156,8 @@ def explore(spec_path: Path, overrides: list[str], out: Path | None, argv: list[
     """``fishexp explore``: online exploration of the spec's unknown field (SPEC §10)."""
     spec = load_spec(spec_path, overrides)
     with progress_bar("explore [simulated s]", quiet) as update:
-        path, result = pipeline.explore_run(spec, out, argv, Hooks(progress=update), str(spec_path))
+        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"))
+        path, result = pipeline.explore_run(spec, out, argv, hooks, str(spec_path))
     echo(_explore_summary(result.metrics))
     return path
 

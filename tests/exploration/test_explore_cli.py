@@ -98,3 +98,29 @@ def test_a_sweep_of_explorations_summarises_the_explore_metrics(tmp_path: Path) 
     assert list(summary["status"]) == ["ok", "ok"]
     assert all(v > 0 for v in summary["explore.readings"]) and "explore.map_rmse_final" in summary
     assert "explore.map_rmse_final" in (out / "report.html").read_text()
+
+
+def test_a_lawnmower_too_short_for_its_pattern_is_warned(monkeypatch: pytest.MonkeyPatch) -> None:
+    import fishexp.exploration as exploration
+    from fishexp.config import load_spec
+    from fishexp.pipeline import Hooks, explore_result
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args: object, **kwargs: object) -> None:
+        raise Stop  # the warning comes before the exploration runs
+
+    monkeypatch.setattr(exploration, "explore", stop)
+    warnings: list[str] = []
+    for duration, expect in (("30", True), ("600", False)):
+        warnings.clear()
+        spec = load_spec(spec_path(),
+                         short_overrides("explore.strategy=lawnmower", f"explore.duration={duration}"))
+        with pytest.raises(Stop):
+            explore_result(spec, Hooks(warn=warnings.append))
+        assert bool(warnings) is expect, warnings
+    spec = load_spec(spec_path(), short_overrides("explore.strategy=lawnmower", "explore.duration=30"))
+    with pytest.raises(Stop):
+        explore_result(spec, Hooks(warn=warnings.append))
+    assert "too short for a lawnmower pass" in warnings[0] and "explore.row_spacing" in warnings[0]
