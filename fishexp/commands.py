@@ -237,6 +237,12 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
         for name, value in metric_rows(json.loads(metrics_path.read_text())):
             table.add_row(name, format_value(value))
         console.print(table)
+    if (run_dir / "compare.csv").is_file():  # a comparison: its table, as `compare` printed it
+        cols = read_csv(run_dir / "compare.csv")
+        table = Table(*cols, title="metrics")
+        for i in range(len(cols["metric"])):
+            table.add_row(*(_shown(str(cols[n][i])) for n in cols))
+        console.print(table)
 
 
 def compare(dirs: list[Path], out: Path | None, argv: list[str]) -> Path:
@@ -263,6 +269,16 @@ def compare(dirs: list[Path], out: Path | None, argv: list[str]) -> Path:
     return path
 
 
+def _shown(cell: str) -> str:
+    """A compare.csv cell as `fishexp compare` prints it (numbers to 6 digits)."""
+    from fishexp.report.formatting import format_value
+
+    try:
+        return format_value(float(cell)) if cell.strip() else ""
+    except ValueError:
+        return cell
+
+
 def plot(run_dir: Path) -> list[Path]:
     """Re-draw a run's or a sweep's figures and its ``report.html`` from its files."""
     from fishexp import report
@@ -272,9 +288,11 @@ def plot(run_dir: Path) -> list[Path]:
         files = report.draw_sweep(run_dir)
         report.write_sweep_report(run_dir)
         return files
+    if (run_dir / "compare.csv").is_file() and (run_dir / "run.json").is_file():
+        return pipeline.redraw_comparison(run_dir)
     if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
-        raise InputError(f"{run_dir}: not a run or sweep directory "
-                         "(no config.yaml and run.json, or sweep.yaml)")
+        raise InputError(f"{run_dir}: not a run, sweep or compare directory "
+                         "(no config.yaml and run.json, sweep.yaml, or compare.csv)")
     files = report.draw(run_dir)
     report.write_run_report(run_dir)
     return files

@@ -172,6 +172,13 @@ def test_compare_prints_the_table_and_writes_the_figure(runs: tuple[Path, Path],
     page = Page((out / "report.html").read_text())
     assert "track.solver" in page.all_text and len(page.images) == 1
     assert json.loads((out / "run.json").read_text())["status"] == "ok"
+    # A compare directory can be shown and re-drawn like the others.
+    shown = runner.invoke(app, ["show", str(out)])
+    assert shown.exit_code == 0 and "track.rmse_position" in shown.stdout
+    (out / "figures" / "compare.png").unlink()
+    (out / "report.html").unlink()
+    assert runner.invoke(app, ["plot", str(out)]).exit_code == 0
+    assert (out / "figures" / "compare.png").is_file() and (out / "report.html").is_file()
 
 
 @pytest.mark.parametrize("args", [["one"], ["one", "nowhere"]])
