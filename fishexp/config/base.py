@@ -82,8 +82,9 @@ def _wants_numbers(tp: Any) -> bool:
 
 
 class Spec(NoBoolAsNumber):
-    """Frozen, unknown keys refused, defaults validated, no NaN or infinity anywhere, no
-    boolean read as a number."""
+    """Frozen (sequences are tuples; ``track.mismatch.params`` is the one mapping, a dict),
+    unknown keys refused, defaults validated, no NaN or infinity anywhere, no boolean read as a
+    number."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
 

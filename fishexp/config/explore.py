@@ -39,7 +39,8 @@ class FieldSpec(Spec):
 
     kind: Literal["peaks", "grid", "random"] = Field("peaks", description="peaks | grid (file) | random")
     background: float = Field(15.0, description="value far from every peak")
-    peaks: list[PeakSpec] = Field(default_factory=list, description="kind peaks: the peaks")
+    # (tuples, not lists: a spec is immutable all the way down)
+    peaks: tuple[PeakSpec, ...] = Field(default_factory=tuple, description="kind peaks: the peaks")
     random: RandomPeaksSpec = Field(default_factory=RandomPeaksSpec, description="kind random")
     file: str | None = Field(None, description="kind grid: a .npy or .csv file, relative to the spec")
 

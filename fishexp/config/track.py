@@ -83,8 +83,8 @@ class EkfRandomWalkStdSpec(Spec):
 class EkfSpec(Spec):
     """The offset-free NMPC's extended Kalman filter (``track.estimator: ekf``, SPEC §5)."""
 
-    states: list[EstimatorState] = Field(
-        default_factory=lambda: list(DEFAULT_EKF_STATES), min_length=1,
+    states: tuple[EstimatorState, ...] = Field(
+        default_factory=lambda: tuple(DEFAULT_EKF_STATES), min_length=1,
         description="what the filter estimates: k_moment (K_m at |alpha0| = 25 deg), k_moment_slope "
         "(dK_m/d|alpha0| per deg: with k_moment the plant's affine law), yaw_bias (rad/s^2 on "
         "domega/dt), current (m/s on dX/dt, dY/dt)")
@@ -104,8 +104,8 @@ class EkfSpec(Spec):
 
     @field_validator("states")
     @classmethod
-    def _distinct(cls, v: list[str]) -> list[str]:
-        return list(dict.fromkeys(v))
+    def _distinct(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(v))
 
     @field_validator("process_std", "measurement_std")
     @classmethod

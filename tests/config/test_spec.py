@@ -105,6 +105,17 @@ def test_a_boolean_hides_no_other_problem_of_its_section(tmp_path: Path) -> None
     assert sorted(p.split(": ")[1] for p in found) == ["plan.dt", "plan.substeps"]
 
 
+def test_a_spec_cannot_be_changed_after_validation(experiments: Path) -> None:
+    from pydantic import ValidationError
+
+    spec = load_spec(experiments / "explore.yaml")
+    with pytest.raises(ValidationError):
+        spec.plan.dt = 0.2  # type: ignore[misc]
+    # Sequences are tuples (the one mapping, track.mismatch.params, is still a dict).
+    assert isinstance(spec.field.peaks, tuple) and isinstance(spec.track.ekf.states, tuple)
+    assert load_spec(experiments / "explore.yaml").resolved() == spec.resolved()  # dumps as lists
+
+
 def test_booleans_stay_valid_where_the_field_is_one(tmp_path: Path) -> None:
     s = load_spec(write(tmp_path, "name: t\nplan: {jit: true}\nconstraints: {u_box_in_alpha: false}\n"))
     assert s.plan.jit is True and s.constraints.u_box_in_alpha is False
