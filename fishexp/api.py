@@ -38,6 +38,9 @@ def track(spec: ExperimentSpec, plan: PlanResult,
           progress: Callable[[int, int], None] | None = None) -> TrackResult:
     """The closed loop of ``spec``'s NMPC tracking ``plan`` against the plant (SPEC §5);
     ``progress(done, total)`` after each control step. Writes no file."""
+    if not isinstance(plan, PlanResult):  # (an AttributeError deep inside said nothing useful)
+        raise TypeError(f"track needs the PlanResult of fishexp.plan() or fishexp.read_run(...).plan, "
+                        f"got {type(plan).__name__}")
     return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress))
 
 

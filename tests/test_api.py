@@ -80,6 +80,12 @@ def test_to_pandas_gives_the_csv_columns(cli_run: Path) -> None:
         np.testing.assert_array_equal(frame["X"].to_numpy(), files["X"])
 
 
+def test_track_says_what_it_needs() -> None:
+    spec = fishexp.load_spec(REPO / "experiments" / "smoke.yaml")
+    with pytest.raises(TypeError, match="PlanResult"):
+        fishexp.track(spec, None)  # type: ignore[arg-type]
+
+
 def test_results_print_as_one_short_line(cli_run: Path) -> None:
     data = fishexp.read_run(cli_run)
     text = repr(data)
