@@ -26,6 +26,26 @@ def at_path(path: str, message: str) -> ValueError:
     return ValueError(f"[{path}] {message}")
 
 
+class FrozenDict(dict[str, Any]):
+    """A mapping field's value after validation: a ``dict`` (pydantic serialises it as one) that
+    refuses changes, so that a spec is immutable all the way down."""
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> Any:
+        raise TypeError("a spec cannot be changed after validation (make a new one with --set or "
+                        "load_spec overrides)")
+
+    __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = __ior__ = _refuse
+
+    def __hash__(self) -> int:  # type: ignore[override]
+        return hash(tuple(sorted(self.items())))
+
+    def __reduce__(self) -> Any:  # pickle and copy rebuild it whole, not item by item
+        return (FrozenDict, (dict(self),))
+
+    def __deepcopy__(self, memo: Any) -> FrozenDict:
+        return self
+
+
 class Boolean:
     """Stands in for a YAML ``true``/``false`` given where a number is expected. Pydantic's lax
     mode would read it as 1 or 0 (`plan.harmonics: true` gave K = 1); no validator accepts this
@@ -82,9 +102,8 @@ def _wants_numbers(tp: Any) -> bool:
 
 
 class Spec(NoBoolAsNumber):
-    """Frozen (sequences are tuples; ``track.mismatch.params`` is the one mapping, a dict),
-    unknown keys refused, defaults validated, no NaN or infinity anywhere, no boolean read as a
-    number."""
+    """Frozen all the way down (sequences are tuples, mappings :class:`FrozenDict`), unknown
+    keys refused, defaults validated, no NaN or infinity anywhere, no boolean read as a number."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, allow_inf_nan=False)
 

@@ -7,7 +7,16 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from fishexp.config.base import Pair, Spec, Weight2, Weight3, at_path, divides, non_negative_weights
+from fishexp.config.base import (
+    FrozenDict,
+    Pair,
+    Spec,
+    Weight2,
+    Weight3,
+    at_path,
+    divides,
+    non_negative_weights,
+)
 from fishexp.config.physics import ParamsSpec
 
 
@@ -35,7 +44,7 @@ class MismatchSpec(Spec):
                 raise at_path(name, f"not a Table I parameter (one of {', '.join(_TABLE_I)})")
             if not factor > 0:
                 raise at_path(name, f"scale factor must be positive, got {factor}")
-        return v
+        return FrozenDict(v)
 
 
 class NoiseSpec(Spec):

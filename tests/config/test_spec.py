@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 import textwrap
 from pathlib import Path
 
@@ -111,9 +113,15 @@ def test_a_spec_cannot_be_changed_after_validation(experiments: Path) -> None:
     spec = load_spec(experiments / "explore.yaml")
     with pytest.raises(ValidationError):
         spec.plan.dt = 0.2  # type: ignore[misc]
-    # Sequences are tuples (the one mapping, track.mismatch.params, is still a dict).
+    # Sequences are tuples, mappings refuse changes; config.yaml is the same.
     assert isinstance(spec.field.peaks, tuple) and isinstance(spec.track.ekf.states, tuple)
     assert load_spec(experiments / "explore.yaml").resolved() == spec.resolved()  # dumps as lists
+    mixed = load_spec(experiments / "smoke.yaml", ["track.mismatch.params={m_b: 1.1}"])
+    with pytest.raises(TypeError, match="cannot be changed"):
+        mixed.track.mismatch.params["m_b"] = 2.0
+    assert mixed.track.mismatch.params == {"m_b": 1.1} and hash(mixed.track.mismatch)
+    assert yaml.safe_load(dump_spec(mixed))["track"]["mismatch"]["params"] == {"m_b": 1.1}
+    assert copy.deepcopy(mixed).resolved() == pickle.loads(pickle.dumps(mixed)).resolved() == mixed.resolved()
 
 
 def test_booleans_stay_valid_where_the_field_is_one(tmp_path: Path) -> None:
