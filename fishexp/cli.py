@@ -83,15 +83,13 @@ def _guard(fn: Callable[[], T]) -> T:
 
 
 def _say(line: str) -> None:
-    """``typer.echo`` that survives a closed pipe (``fishexp run ... | head -1``): the reader
-    left, the computation goes on and its results are still written; stdout goes to /dev/null
-    so that the interpreter's final flush cannot fail either."""
+    """``typer.echo`` that survives a closed pipe (``fishexp run ... | head -1``)."""
     try:
         typer.echo(line)
     except BrokenPipeError:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
+        from fishexp.commands import stdout_to_devnull
+
+        stdout_to_devnull()
 
 
 def _echo(quiet: bool) -> Callable[[str], None]:

@@ -60,20 +60,28 @@ def progress_bar(label: str, quiet: bool, detail: bool = False) -> Iterator[Call
             progress.stop()
 
 
-def _stdout_console() -> Any:
-    """A rich console on stdout (wide when piped) that survives a closed pipe: rich's own
-    handler exits with status 1 after the command's files are written; here the reader has
-    just left, and stdout goes to /dev/null."""
+def stdout_to_devnull() -> None:
+    """After a closed pipe (``fishexp ... | head -1``): the reader left, the command goes on
+    and writes its files; stdout goes to /dev/null so that no later write or the interpreter's
+    final flush fails."""
     import os
+    import sys
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+
+
+def _stdout_console() -> Any:
+    """A rich console on stdout (wide when piped) that survives a closed pipe (rich's own
+    handler exits with status 1, after the command's files are written)."""
     import sys
 
     from rich.console import Console
 
     class _Console(Console):
         def on_broken_pipe(self) -> None:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            os.close(devnull)
+            stdout_to_devnull()
 
     return _Console() if sys.stdout.isatty() else _Console(width=250)
 

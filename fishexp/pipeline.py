@@ -275,8 +275,9 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
                 "tracking it as it is")
     if build.plans_alike(theirs, spec):
         return None
-    a = flatten_dotted({k: theirs.resolved()[k] for k in _PLAN_SECTIONS})
-    b = flatten_dotted({k: spec.resolved()[k] for k in _PLAN_SECTIONS})
+    ra, rb = theirs.resolved(), spec.resolved()
+    a = flatten_dotted({k: ra[k] for k in _PLAN_SECTIONS})
+    b = flatten_dotted({k: rb[k] for k in _PLAN_SECTIONS})
     differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)] or ["(the planning problem)"]
     shown = ", ".join(f"{k} ({a.get(k)!r} there, {b.get(k)!r} here)" if k in a or k in b else k
                       for k in differ[:3])

@@ -25,15 +25,13 @@ def format_errors(
     key was overridden on the command line). Pydantic's locations (which may include union tags
     and field names instead of aliases) are mapped onto the path in ``data``."""
     problems = []
-    errors = exc.errors(include_url=False)
+    errors = [(err, *_mapped(err, data)) for err in exc.errors(include_url=False)]
     alternatives: dict[tuple[str, ...], list[str]] = {}  # path -> union members that failed
-    for err in errors:
-        path, _, tag = _mapped(err, data)
+    for _, path, _, tag in errors:
         if tag is not None:
             alternatives.setdefault(tuple(path), []).append(tag)
     merged: set[tuple[str, ...]] = set()
-    for err in errors:
-        path, node, tag = _mapped(err, data)
+    for err, path, node, tag in errors:
         if tag is not None and len(alternatives[tuple(path)]) > 1:
             # `Q: [1, 1]` fails every member of `float | tuple[float, float, float]`: one problem.
             if tuple(path) in merged:

@@ -106,32 +106,33 @@ def compare_figure(cmp: Comparison) -> Any:
     return fig
 
 
-def comparison_rows(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
-    """The metrics table as text: one column per run, then the differences to the first; the
-    first row is each run's status (an interrupted or failed run has few metrics)."""
+def _table(cmp: Comparison, cell: Any) -> tuple[list[str], list[list[str]]]:
+    """The metrics table, each value through ``cell``: one column per run, then the differences
+    to the first; the first row is each run's status (an interrupted or failed run has few
+    metrics)."""
     header = ["metric", *cmp.names, *(f"{n} - {cmp.names[0]}" for n in cmp.names[1:])]
     rows = [["status", *(str(info.get("status", "?")) for info in cmp.info), *([""] * (len(cmp.names) - 1))]]
-    for key, values in cmp.metrics.items():
-        diffs = cmp.differences(key)
-        rows.append([key, *(format_value(v) for v in values),
-                     *("" if d is None else format_value(d) for d in diffs)])
+    rows += [[key, *(cell(v) for v in values), *("" if d is None else cell(d) for d in cmp.differences(key))]
+             for key, values in cmp.metrics.items()]
     return header, rows
+
+
+def comparison_rows(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
+    """The metrics table as people read it (6 significant digits)."""
+    return _table(cmp, format_value)
 
 
 def comparison_csv_columns(cmp: Comparison) -> dict[str, list[str]]:
     """``compare.csv``: the same table at full precision (``repr`` of floats), a missing value
     empty, so the file re-derives what the table shows."""
-    header = ["metric", *cmp.names, *(f"{n} - {cmp.names[0]}" for n in cmp.names[1:])]
-    rows = [["status", *(str(info.get("status", "")) for info in cmp.info), *([""] * (len(cmp.names) - 1))]]
-    rows += [[key, *(_exact(v) for v in values), *(_exact(d) for d in cmp.differences(key))]
-             for key, values in cmp.metrics.items()]
+    header, rows = _table(cmp, _exact)
     return {name: [r[i] for r in rows] for i, name in enumerate(header)}
 
 
 def _exact(value: Any) -> str:
     if value is None:
         return ""
-    if isinstance(value, float | np.floating) and not isinstance(value, bool):
+    if isinstance(value, float | np.floating):
         return repr(float(value))
     return str(value)
 
