@@ -80,6 +80,8 @@ class _Book:
         case_dir = self.out / "cases" / case.key
         if result["status"] == "pending":  # queued when Ctrl-C came: never started
             return
+        if result["status"] == "interrupted" and not case_dir.exists():
+            return  # stopped before it wrote anything: still pending, as the queued ones
         status = read_run_status(case_dir) if result["status"] == "ok" else result["status"]
         status = status if status in ("ok", "interrupted") else "failed"
         self.rows[case.key] = {
