@@ -1,5 +1,5 @@
 """``python -m fishexp``: the command line."""
 
-from fishexp.cli import app
+from fishexp.cli import main
 
-app()
+main()

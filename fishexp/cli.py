@@ -6,14 +6,14 @@ Exit codes: 0 ok; 1 the computation failed (the run directory says why); 2 inval
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Any, TypeVar
 
-import click
 import typer
 
 from fishexp.errors import FishexpError, InputError
@@ -46,8 +46,16 @@ def _main(
     os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def _click(module: str) -> Any:
+    """A module (``globals``, ``exceptions``) of the click that typer runs on: typer 0.2x ships
+    its own copy (``typer._click``; the ``click`` package, if installed, is another one whose
+    current context is always empty), older typer uses the ``click`` package."""
+    package = typer.Context.__mro__[1].__module__.rsplit(".", 1)[0]
+    return importlib.import_module(f"{package}.{module}")
+
+
 def _debug() -> bool:
-    ctx = click.get_current_context(silent=True)
+    ctx = _click("globals").get_current_context(silent=True)
     return bool(ctx is not None and ctx.find_root().params.get("debug"))
 
 
@@ -235,3 +243,22 @@ def plot(run_dir: RunDirArg) -> None:
     files = _guard(lambda: commands.plot(run_dir))
     _say(f"{len(files)} figures in {Path(run_dir) / 'figures'}")
 
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """The ``fishexp`` command: :data:`app`, with a usage error (an unknown option, a missing
+    argument) as one line and exit code 2, as every other invalid input (SPEC §6b), instead of
+    click's multi-line box."""
+    usage_error = _click("exceptions").ClickException
+    try:
+        code = app(args=list(args) if args is not None else None, prog_name="fishexp", standalone_mode=False)
+    except usage_error as exc:
+        message = exc.format_message()
+        if message:  # (empty: ``fishexp`` alone, which has printed its help)
+            where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else "fishexp"
+            _err(f"error: {where}: {message} (see {where} --help)")
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        _err("interrupted")
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)

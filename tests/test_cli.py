@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from fishexp.cli import app
+from fishexp.cli import app, main
+from fishexp.errors import InputError
 
 runner = CliRunner()
 
@@ -59,6 +60,32 @@ def test_missing_spec_file(tmp_path: Path, command: list[str]) -> None:
     result = runner.invoke(app, [*command, str(tmp_path / "nope.yaml")])
     assert result.exit_code == 2
     assert "no such file" in result.stderr
+
+
+USAGE_ERRORS = [["explore", "x.yaml", "--bogus"], ["explore"], ["validate", "x.yaml", "--set"],
+                ["nosuchcommand"]]
+
+
+@pytest.mark.parametrize("args", USAGE_ERRORS, ids=["option", "argument", "value", "command"])
+def test_a_usage_error_is_one_line_and_exit_2(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(args)
+    assert stop.value.code == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("error: fishexp") and lines[0].endswith("--help)")
+
+
+def test_debug_shows_the_traceback(experiments: Path) -> None:
+    spec = str(experiments / "paper.yaml")
+    with pytest.raises(InputError, match=r"plan\.harmonics"):  # raised, not turned into one line
+        main(["--debug", "validate", spec, "--set", "plan.harmonics=true"])
+    proc = subprocess.run([sys.executable, "-m", "fishexp", "--debug", "validate", spec, "--set",
+                           "plan.harmonics=true"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "Traceback" in proc.stderr and "plan.harmonics" in proc.stderr
+    with pytest.raises(SystemExit) as stop:  # without --debug: one line, exit 2
+        main(["validate", spec, "--set", "plan.harmonics=true"])
+    assert stop.value.code == 2
 
 
 def test_validate_ok(experiments: Path) -> None:
