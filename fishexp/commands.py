@@ -198,12 +198,11 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
 
 def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> None:
     """Print a run's status and metrics, or a sweep's summary table."""
-    import json
-
     from rich.table import Table
 
     from fishexp.csvio import read_csv
     from fishexp.report.formatting import format_value, metric_rows
+    from fishexp.rundir import read_json
 
     run_dir = Path(run_dir)
     # Piped output (files, grep, tests) gets wide lines rather than folded headers.
@@ -236,13 +235,13 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
         return
     if not (run_dir / "run.json").is_file():
         raise InputError(f"{run_dir}: not a run or sweep directory (no run.json or summary.csv)")
-    info = json.loads((run_dir / "run.json").read_text())
+    info = read_json(run_dir / "run.json")
     console.print(f"[bold]{run_dir}[/]: {info.get('status')} ({info.get('command')}, "
                   f"{info.get('wall_time_s')} s){' - ' + info['error'] if info.get('error') else ''}")
     metrics_path = run_dir / "metrics.json"
     if metrics_path.is_file():
         table = Table("metric", "value")
-        for name, value in metric_rows(json.loads(metrics_path.read_text())):
+        for name, value in metric_rows(read_json(metrics_path)):
             table.add_row(name, format_value(value))
         console.print(table)
     if (run_dir / "compare.csv").is_file():  # a comparison: its table, as `compare` printed it

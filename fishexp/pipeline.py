@@ -26,7 +26,7 @@ from fishexp.config import ExperimentSpec, dump_spec
 from fishexp.config.base import divides
 from fishexp.errors import ComputationError, InputError
 from fishexp.results import ExploreResult, PlanResult, TrackResult
-from fishexp.rundir import RunDirectory, atomic_write_text, read_run_status
+from fishexp.rundir import RunDirectory, atomic_write_text, read_json, read_run_status
 
 T = TypeVar("T")
 P = ParamSpec("P")
@@ -353,12 +353,10 @@ def compare_run(dirs: list[Path], out: Path | None, argv: list[str]) -> tuple[Pa
 def redraw_comparison(run_dir: Path) -> list[Path]:
     """``fishexp plot`` of a compare directory: its figure and page again, from the runs its
     run.json lists (InputError when one is gone)."""
-    import json
-
     from fishexp import plots
     from fishexp.report import compare
 
-    info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
+    info = read_json(run_dir / "run.json")
     cmp = compare.compare_runs([Path(p) for p in info.get("runs", [])])
     png = plots.save(compare.compare_figure(cmp), run_dir / "figures" / "compare.png")
     atomic_write_text(run_dir / "report.html", compare.compare_report_html(cmp, png, run_dir))

@@ -9,7 +9,7 @@ figure and returns the matplotlib Axes (the python-control pattern).
 
 from __future__ import annotations
 
-import json
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +20,7 @@ import numpy as np
 from fishexp.csvio import read_csv
 from fishexp.errors import InputError
 from fishexp.model import Inputs, both_parametrisations
+from fishexp.rundir import read_json
 
 if TYPE_CHECKING:
     from fishexp.config import ExperimentSpec
@@ -57,10 +58,18 @@ REPLAN_COLUMNS: tuple[str, ...] = (
 MAP_KEYS: tuple[str, ...] = ("x", "y", "truth", "t", "mean", "std", "target")
 
 
+#: Columns that hold text (the solver's status); every other column fishexp writes is numeric.
+TEXT_COLUMNS = frozenset({"status"})
+
+
 def _checked(cols: Mapping[str, np.ndarray], names: tuple[str, ...], path: Path) -> Columns:
     missing = [n for n in names if n not in cols]
     if missing or len(cols.get(names[0], ())) < 1:
         raise InputError(f"{path}: not a fishexp file (missing columns {missing} or no rows)")
+    text = [n for n in names
+            if n not in TEXT_COLUMNS and not np.issubdtype(np.asarray(cols[n]).dtype, np.number)]
+    if text:
+        raise InputError(f"{path}: cannot be read: column {text[0]} has a cell that is not a number")
     return {n: np.asarray(cols[n]) for n in cols}
 
 
@@ -314,7 +323,7 @@ class ExploreResult:
         try:
             with np.load(run_dir / "maps.npz", allow_pickle=False) as npz:
                 maps = {k: np.asarray(npz[k]) for k in MAP_KEYS}
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise InputError(f"{run_dir / 'maps.npz'}: cannot be read: {exc}") from None
         return cls(data, readings, replans, maps, dict(metrics), spec)
 
@@ -369,12 +378,8 @@ def read_run(path: Path | str) -> RunData:
     path = Path(path)
     if not (path / "run.json").is_file() or not (path / "config.yaml").is_file():
         raise InputError(f"{path}: not a run directory (no run.json or config.yaml)")
-    try:
-        info = json.loads((path / "run.json").read_text(encoding="utf-8"))
-        mpath = path / "metrics.json"
-        metrics = json.loads(mpath.read_text(encoding="utf-8")) if mpath.is_file() else {}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: cannot be read: {exc}") from None
+    info = read_json(path / "run.json")
+    metrics = read_json(path / "metrics.json", required=False)
     spec = load_spec(path / "config.yaml")
     plan = PlanResult.read(path, metrics.get("plan", {}), spec) if (path / "plan.csv").is_file() else None
     track = (TrackResult.read(path, metrics.get("track", {}), plan, spec)

@@ -221,6 +221,22 @@ class RunDirectory:
             raise
 
 
+def read_json(path: Path, required: bool = True) -> dict[str, Any]:
+    """A run directory's JSON file (``run.json``, ``metrics.json``) as a dict; ``{}`` for a
+    missing file that is not ``required``. ``InputError`` naming the file when it cannot be read
+    or is not a JSON object (a truncated or hand-edited file is bad input, not a crash)."""
+    path = Path(path)
+    if not required and not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read: {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: cannot be read: not a JSON object")
+    return data
+
+
 def read_run_status(path: Path) -> str | None:
     """The status in ``path/run.json``, or None when it is missing or unreadable."""
     try:

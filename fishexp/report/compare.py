@@ -19,6 +19,7 @@ from fishexp.csvio import read_csv
 from fishexp.errors import InputError
 from fishexp.report import html as h
 from fishexp.report.formatting import format_value, metric_rows
+from fishexp.rundir import read_json
 
 
 @dataclass(frozen=True)
@@ -52,10 +53,9 @@ def compare_runs(dirs: list[Path]) -> Comparison:
     for p in paths:
         if not (p / "run.json").is_file() or not (p / "config.yaml").is_file():
             raise InputError(f"{p}: not a run directory (no run.json or config.yaml)")
+        infos.append(read_json(p / "run.json"))
+        metrics.append(read_json(p / "metrics.json", required=False))
         try:
-            infos.append(json.loads((p / "run.json").read_text(encoding="utf-8")))
-            mp = p / "metrics.json"
-            metrics.append(json.loads(mp.read_text(encoding="utf-8")) if mp.is_file() else {})
             configs.append(flatten_dotted(yaml.safe_load((p / "config.yaml").read_text(encoding="utf-8"))))
         except (OSError, ValueError, yaml.YAMLError) as exc:
             raise InputError(f"{p}: cannot be read: {exc}") from None

@@ -140,11 +140,9 @@ def _draw_explore(run_dir: Path, spec: ExperimentSpec, out: Path, animate: bool)
 
 
 def _explore_metrics(run_dir: Path) -> dict[str, Any]:
-    import json
+    from fishexp.rundir import read_json
 
-    path = run_dir / "metrics.json"
-    data = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
-    return dict(data.get("explore", {}))
+    return dict(read_json(run_dir / "metrics.json", required=False).get("explore", {}))
 
 
 #: The metrics a sweep figure shows, when present.

@@ -15,7 +15,7 @@ from typing import Any
 
 from fishexp.report import html as h
 from fishexp.report.formatting import format_value, headline_rows, metric_rows
-from fishexp.rundir import atomic_write_text
+from fishexp.rundir import atomic_write_text, read_json
 
 #: One line per figure: what it shows and what to look for.
 CAPTIONS: dict[str, str] = {
@@ -75,9 +75,8 @@ def run_report_html(run_dir: Path, info: Mapping[str, Any] | None = None) -> str
     when the run writes its report just before ``run.json`` says how it ended)."""
     run_dir = Path(run_dir)
     if info is None:
-        info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-    mpath = run_dir / "metrics.json"
-    metrics = json.loads(mpath.read_text(encoding="utf-8")) if mpath.is_file() else {}
+        info = read_json(run_dir / "run.json")
+    metrics = read_json(run_dir / "metrics.json", required=False)
     status = info.get("status", "unknown")
     name = run_dir.name
     body = [f"<h1>{h.esc(name)} {h.status_badge(status)}</h1>",

@@ -182,6 +182,33 @@ def test_read_run_show_and_plot_work_on_an_explore_run(runs: tuple[Path, Path], 
     assert math.isfinite(float(data.explore.metrics["map_rmse_final"]))
 
 
+CORRUPTIONS = {
+    "maps.npz": lambda p: p.write_bytes(p.read_bytes()[:100]),  # truncated: not a zip file
+    "metrics.json": lambda p: p.write_text('{"explore": '),
+    "replans.csv": lambda p: p.write_text(p.read_text().replace("\n0,", "\nx,", 1)),  # a plan_id cell
+}
+
+
+@pytest.mark.parametrize("name", sorted(CORRUPTIONS))
+def test_a_damaged_file_in_a_run_is_bad_input_naming_it(runs: tuple[Path, Path], tmp_path: Path,
+                                                         name: str) -> None:
+    import shutil
+
+    import fishexp
+
+    copy = tmp_path / "copy"
+    shutil.copytree(runs[0], copy)
+    CORRUPTIONS[name](copy / name)
+    with pytest.raises(fishexp.InputError, match=name):
+        fishexp.read_run(copy)
+    for command in (["plot"], ["show"]) if name == "metrics.json" else (["plot"],):
+        result = runner.invoke(app, [*command, str(copy)])
+        assert result.exit_code == 2, (command, result.output)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and lines[0].startswith(f"error: {copy / name}: cannot be read"), lines
+        assert "Traceback" not in result.output
+
+
 def test_compare_draws_explorations_and_keeps_full_precision(runs: tuple[Path, Path], tmp_path: Path) -> None:
     from fishexp.report.compare import compare_figure, compare_runs
 
