@@ -26,6 +26,14 @@ def at_path(path: str, message: str) -> ValueError:
     return ValueError(f"[{path}] {message}")
 
 
+def raise_all(problems: list[ValueError]) -> None:
+    """Raise every problem a cross-field validator found, at once: one ValueError with one
+    ``at_path`` message per line (the error formatter reports each at its own key), so that a
+    spec with three problems is not fixed one run at a time."""
+    if problems:
+        raise ValueError("\n".join(str(p) for p in problems))
+
+
 class FrozenDict(dict[str, Any]):
     """A mapping field's value after validation: a ``dict`` (pydantic serialises it as one) that
     refuses changes, so that a spec is immutable all the way down."""

@@ -42,27 +42,34 @@ def format_errors(
         msg = err["msg"].removeprefix("Value error, ")
         if isinstance(err.get("input"), Boolean):
             msg += f", got {err['input']!r}"
-        tagged = PATH_TAG.match(msg)
-        if tagged:
-            path.extend(tagged.group(1).split("."))
-            msg = msg[tagged.end():]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
-            msg = union_message
-            if isinstance(node, Mapping) and "kind" in node:
-                path.append("kind")
-        keypath = ".".join(path) or "(top level)"
-        # Overridden: the key itself, a key above it, or (`--set track.Q.0=5` on a missing list)
-        # one below it.
-        if any(tuple(path[: len(p)]) == p or (path and p[: len(path)] == tuple(path)) for p in overridden):
-            where = "--set"
-        else:
-            line = next((lines[tuple(path[:n])] for n in range(len(path), 0, -1)
-                         if tuple(path[:n]) in lines), 1)
-            where = f"{source}:{line}"
-        problems.append(f"{where}: {keypath}: {msg}")
+        for part in msg.split("\n"):  # (a cross-field validator's problems, one per line)
+            problems.append(_line(err, list(path), node, part, source, lines, overridden, union_message))
     return problems
+
+
+def _line(err: Any, path: list[str], node: Any, msg: str, source: str, lines: Lines,
+          overridden: set[tuple[str, ...]], union_message: str) -> str:
+    """One problem as ``WHERE: key.path: message``."""
+    tagged = PATH_TAG.match(msg)
+    if tagged:
+        path.extend(tagged.group(1).split("."))
+        msg = msg[tagged.end():]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+        msg = union_message
+        if isinstance(node, Mapping) and "kind" in node:
+            path.append("kind")
+    keypath = ".".join(path) or "(top level)"
+    # Overridden: the key itself, a key above it, or (`--set track.Q.0=5` on a missing list)
+    # one below it.
+    if any(tuple(path[: len(p)]) == p or (path and p[: len(path)] == tuple(path)) for p in overridden):
+        where = "--set"
+    else:
+        line = next((lines[tuple(path[:n])] for n in range(len(path), 0, -1)
+                     if tuple(path[:n]) in lines), 1)
+        where = f"{source}:{line}"
+    return f"{where}: {keypath}: {msg}"
 
 
 #: How pydantic names the members of a union of plain types in an error's location.

@@ -9,7 +9,7 @@ from typing import Any
 
 from pydantic import Field, model_validator
 
-from fishexp.config.base import Spec, at_path, divides
+from fishexp.config.base import Spec, at_path, divides, raise_all
 from fishexp.config.explore import EstimateSpec, ExploreSpec, FieldSpec, SensorSpec, TargetSpec
 from fishexp.config.physics import ConstraintsSpec, DomainSpec, GaussianSpec, ModelSpec, PdfSpec
 from fishexp.config.plan import PlanSpec
@@ -84,58 +84,72 @@ class ExperimentSpec(Spec):
 
     @model_validator(mode="after")
     def _cross(self) -> ExperimentSpec:
+        found: list[ValueError] = []  # every problem at once (raise_all)
         s = self.plan.initial_state
         L1, L2 = self.domain.size
         if not (0 <= s.X <= L1):
-            raise at_path("plan.initial_state.X", f"{s.X} is outside the domain [0, {L1}]")
+            found.append(at_path("plan.initial_state.X", f"{s.X} is outside the domain [0, {L1}]"))
         if not (0 <= s.Y <= L2):
-            raise at_path("plan.initial_state.Y", f"{s.Y} is outside the domain [0, {L2}]")
+            found.append(at_path("plan.initial_state.Y", f"{s.Y} is outside the domain [0, {L2}]"))
         c = self.constraints
         if not c.alpha0_deg[0] <= s.alpha0_deg <= c.alpha0_deg[1]:
-            raise at_path("plan.initial_state.alpha0_deg",
-                          f"{s.alpha0_deg} is outside constraints.alpha0_deg")
+            found.append(at_path("plan.initial_state.alpha0_deg",
+                                 f"{s.alpha0_deg} is outside constraints.alpha0_deg"))
         if not c.alpha_a_deg[0] <= s.alpha_a_deg <= c.alpha_a_deg[1]:
-            raise at_path("plan.initial_state.alpha_a_deg",
-                          f"{s.alpha_a_deg} is outside constraints.alpha_a_deg")
+            found.append(at_path("plan.initial_state.alpha_a_deg",
+                                 f"{s.alpha_a_deg} is outside constraints.alpha_a_deg"))
         if self.plan.inputs == "u" and self.plan.k_moment == "plant":
-            raise at_path("plan.k_moment", "the plant's K_moment law needs alpha0: plan with inputs alpha")
+            found.append(at_path("plan.k_moment",
+                                 "the plant's K_moment law needs alpha0: plan with inputs alpha"))
         if self.plan.inputs == "u" and c.alpha_rates_in_u:
-            raise at_path("constraints.alpha_rates_in_u", "the planner does not bound implied alpha rates "
-                          "in the u parametrisation: plan with inputs alpha and u_box_in_alpha instead")
+            found.append(at_path("constraints.alpha_rates_in_u", "the planner does not bound implied "
+                                 "alpha rates in the u parametrisation: plan with inputs alpha and "
+                                 "u_box_in_alpha instead"))
         if self.plan.inputs == "u" or c.u_box_in_alpha:
             from fishexp.model import alpha_to_u
 
             u1, u2 = alpha_to_u(math.radians(s.alpha0_deg), math.radians(s.alpha_a_deg))
             if not (c.u1[0] <= u1 <= c.u1[1] and c.u2[0] <= u2 <= c.u2[1]):
-                raise at_path("plan.initial_state.alpha_a_deg",
-                          f"the initial inputs give u = ({u1:.4g}, {u2:.4g}), outside the u box "
-                          f"u1 in {list(c.u1)}, u2 in {list(c.u2)}")
-        self._check_exploration()
+                found.append(at_path("plan.initial_state.alpha_a_deg",
+                                     f"the initial inputs give u = ({u1:.4g}, {u2:.4g}), outside the u box "
+                                     f"u1 in {list(c.u1)}, u2 in {list(c.u2)}"))
+        found += self._exploration_problems()
+        raise_all(found)
         return self
 
-    def _check_exploration(self) -> None:
+    def _exploration_problems(self) -> list[ValueError]:
         """The rules of SPEC §10 that span sections (only when there is a field to explore)."""
         if self.field is None:
-            return
+            return []
+        found = []
         L1, L2 = self.domain.size
-        for i, peak in enumerate(self.field.peaks):
-            if not (0 <= peak.centre[0] <= L1 and 0 <= peak.centre[1] <= L2):
-                raise at_path(f"field.peaks.{i}.centre",
-                              f"{list(peak.centre)} is outside the domain [0, {L1}] x [0, {L2}]")
+        if self.field.kind == "peaks":  # (the peaks of another kind are not used)
+            for i, peak in enumerate(self.field.peaks):
+                if not (0 <= peak.centre[0] <= L1 and 0 <= peak.centre[1] <= L2):
+                    found.append(at_path(f"field.peaks.{i}.centre",
+                                         f"{list(peak.centre)} is outside the domain [0, {L1}] x [0, {L2}]"))
+        if self.plan.method != "pto":
+            found.append(at_path("plan.method", "the exploration re-plans with pto (warm-started), "
+                                 f"not {self.plan.method}"))
+        if self.plan.inputs != self.track.inputs:
+            found.append(at_path("track.inputs", "the exploration needs the tracker and the planner on "
+                                 f"the same inputs (plan.inputs is {self.plan.inputs})"))
         dt, e = self.plan.dt, self.explore
         for key in ("horizon", "duration", "replan_period"):
             value = getattr(e, key)
             if not divides(dt, value):
-                raise at_path(f"explore.{key}", f"{value} is not a multiple of plan.dt = {dt}")
+                found.append(at_path(f"explore.{key}", f"{value} is not a multiple of plan.dt = {dt}"))
         delta = self.track.sample_time
         for key in ("duration", "replan_period"):  # a new plan takes over at a control step
             value = getattr(e, key)
             if not divides(delta, value):
-                raise at_path(f"explore.{key}", f"{value} is not a multiple of track.sample_time = {delta}")
+                found.append(at_path(f"explore.{key}",
+                                     f"{value} is not a multiple of track.sample_time = {delta}"))
         sim_dt = self.track.sim_dt or self.track.sample_time / 20
         if not divides(sim_dt, self.sensor.period):
-            raise at_path("sensor.period",
-                          f"{self.sensor.period} is not a multiple of track.sim_dt = {sim_dt}")
+            found.append(at_path("sensor.period",
+                                 f"{self.sensor.period} is not a multiple of track.sim_dt = {sim_dt}"))
+        return found
 
     def resolved(self) -> dict[str, Any]:
         """The spec as a plain dict with every default filled in (what config.yaml holds)."""

@@ -60,8 +60,44 @@ def test_bad_exploration_input_names_file_line_and_key(tmp_path: Path, extra: st
     path = spec_file(tmp_path, extra)
     with pytest.raises(InputError) as info:
         load_spec(path)
+    first, *more = info.value.problems
+    assert first.startswith(f"{path}:{line}: {key}:") and words in first
+    # (a duration off both grids breaks two rules: each is its own line, at the same key)
+    assert all(p.startswith(f"{path}:{line}: {key}:") for p in more)
+
+
+@pytest.mark.parametrize(("extra", "key", "words"), [
+    ("  method: direct\n", "plan.method", "re-plans with pto"),
+    ("track:\n  inputs: u\n", "track.inputs", "same inputs"),
+])
+def test_what_the_exploration_cannot_use_is_refused_when_validated(
+    tmp_path: Path, extra: str, key: str, words: str
+) -> None:
+    # `fishexp validate` says what `fishexp explore` would refuse, at the key's line.
+    base = BASE.replace("  dt: 0.5\n", "  dt: 0.5\n" + extra) if key.startswith("plan") else BASE + extra
+    path = spec_file(tmp_path, base=base)
+    with pytest.raises(InputError) as info:
+        load_spec(path)
     (problem,) = info.value.problems
+    line = 1 + base.splitlines().index(extra.splitlines()[-1])
     assert problem.startswith(f"{path}:{line}: {key}:") and words in problem
+
+
+def test_every_cross_section_problem_is_reported_at_once(tmp_path: Path) -> None:
+    extra = "explore:\n  duration: 601.5\n  replan_period: 30.5\nsensor:\n  period: 0.07\n"
+    path = spec_file(tmp_path, extra)
+    with pytest.raises(InputError) as info:
+        load_spec(path, ["plan.initial_state.X=-1"])
+    keys = [p.split(": ")[1] for p in info.value.problems]
+    assert keys == ["plan.initial_state.X", "explore.duration", "explore.replan_period", "sensor.period"]
+    assert info.value.problems[0].startswith("--set: ")
+    assert info.value.problems[1].startswith(f"{path}:9: ")
+
+
+def test_the_peaks_of_a_field_of_another_kind_are_not_checked(tmp_path: Path) -> None:
+    # A random field in a narrower tank: the (unused) peaks may lie outside it.
+    s = load_spec(spec_file(tmp_path), ["field.kind=random", "domain.size=[2, 1]"])
+    assert s.field is not None and s.field.kind == "random"
 
 
 @pytest.mark.parametrize("shape", [(5,), (1, 7), (3, 4, 2)])

@@ -31,7 +31,7 @@ def invoke(spec: Path, out: Path, *sets: str) -> object:
     (spec_path(), ["sensor.noise=-0.1"], "sensor.noise"),
     (spec_path(), ["explore.replan_period=120"], "longer than the horizon"),
     (spec_path(), ["explore.horizon=90.2"], "not a multiple of plan.dt"),
-    (spec_path(), ["explore.duration=600.3"], "not a multiple of plan.dt"),
+    (spec_path(), ["explore.duration=599.5"], "not a multiple of track.sample_time"),
     (spec_path(), ["explore.replan_period=30.5"], "not a multiple of track.sample_time"),
     (spec_path(), ["explore.strategy=spiral"], "explore.strategy"),
     (spec_path(), ["target.kind=entropy"], "target.kind"),
