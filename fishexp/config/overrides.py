@@ -10,7 +10,7 @@ from typing import Any
 
 import yaml
 
-from fishexp.config.yamlio import UniqueKeyLoader
+from fishexp.config.yamlio import UniqueKeyLoader, yaml_problem
 from fishexp.errors import InputError
 
 
@@ -70,7 +70,7 @@ def apply_overrides(
         try:
             value = yaml.load(raw, Loader=UniqueKeyLoader)
         except yaml.YAMLError as exc:
-            raise InputError(f"--set {item}: VALUE is not valid YAML: {exc}") from None
+            raise InputError(f"--set {item}: VALUE is not valid YAML: {yaml_problem(exc)[1]}") from None
         try:
             touched.add(set_dotted(data, key, value))
         except ValueError as exc:

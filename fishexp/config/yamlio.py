@@ -47,6 +47,20 @@ def _line_map(node: yaml.Node | None, prefix: tuple[str, ...] = ()) -> dict[tupl
     return lines
 
 
+def yaml_problem(exc: yaml.YAMLError) -> tuple[str, str]:
+    """A YAML error as ``("LINE:", "problem")`` for one line of output (``""`` for the line
+    when the error has no position); PyYAML's own text spans several lines of context."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        mark = exc.problem_mark or exc.context_mark
+        line = f"{mark.line + 1}:" if mark is not None else ""
+        problem = ": ".join(p for p in (exc.context, exc.problem) if p) or "malformed YAML"
+        if "could not determine a constructor" in problem:
+            tag = re.search(r"'([^']*)'", problem)
+            problem = f"tag {tag.group(1) if tag else '?'} is not allowed (plain YAML only)"
+        return line, problem
+    return "", " ".join(str(exc).split())
+
+
 def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple[str, ...], int]]:
     """Read a YAML mapping and the line of each key path; InputError for every way it can fail."""
     try:
@@ -60,16 +74,9 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple[str, ...], int]]:
     try:
         node = yaml.compose(text, Loader=UniqueKeyLoader)
         data = yaml.load(text, Loader=UniqueKeyLoader)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line = f"{mark.line + 1}:" if mark is not None else ""
-        problem = exc.problem or str(exc)
-        if "could not determine a constructor" in problem:
-            tag = re.search(r"'([^']*)'", problem)
-            problem = f"tag {tag.group(1) if tag else '?'} is not allowed (plain YAML only)"
-        raise InputError(f"{path}:{line} YAML error: {problem}") from None
     except yaml.YAMLError as exc:
-        raise InputError(f"{path}: YAML error: {exc}") from None
+        line, problem = yaml_problem(exc)
+        raise InputError(f"{path}:{line} YAML error: {problem}") from None
     if data is None:
         raise InputError(f"{path}:1: the file is empty; expected a mapping of spec keys")
     if not isinstance(data, dict):

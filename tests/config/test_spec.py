@@ -182,6 +182,10 @@ def test_set_with_bad_key_or_value_says_set(tmp_path: Path) -> None:
     assert problems(path, ["plan.bogus=1"]) == ["--set: plan.bogus: unknown key"]
     assert problems(path, ["plan.dt=-1"])[0].startswith("--set: plan.dt:")
     assert "KEY=VALUE" in problems(path, ["plan.dt"])[0]
+    # A value that is not YAML: one line (PyYAML's own text spans six, with a caret).
+    (bad,) = problems(path, ["track.Q=[1,1"])
+    assert bad.startswith("--set track.Q=[1,1: VALUE is not valid YAML: ") and "\n" not in bad
+    assert "expected ',' or ']'" in bad
 
 
 def test_deg_keys_are_degrees() -> None:
