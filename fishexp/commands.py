@@ -7,6 +7,7 @@ exit codes.
 from __future__ import annotations
 
 import contextlib
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -186,13 +187,22 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
         raise InputError(f"--scheduler {scheduler}: expected an address like tcp://127.0.0.1:8786")
     path = Path(out) if out is not None else default_run_path(s.spec.name)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    with progress_bar("sweep", quiet, detail=True) as bar:
+    try:
+        with progress_bar("sweep", quiet, detail=True) as bar:
 
-        def update(done: int, failed: int, skipped: int, total: int) -> None:
-            bar(done + failed + skipped, total, f"ok {done}, failed {failed}, skipped {skipped}, "
-                                                f"remaining {total - done - failed - skipped}")
+            def update(done: int, failed: int, skipped: int, total: int) -> None:
+                bar(done + failed + skipped, total, f"ok {done}, failed {failed}, skipped {skipped}, "
+                                                    f"remaining {total - done - failed - skipped}")
 
-        rows = sw.run_sweep(s, path, n_workers, scheduler, update)
+            rows = sw.run_sweep(s, path, n_workers, scheduler, update)
+    except KeyboardInterrupt:
+        if path.is_dir():  # (without --out the user does not know the directory's name)
+            import shlex
+
+            print(f"sweep interrupted; its finished cases stay in {path}: "
+                  f"fishexp sweep {shlex.quote(str(sweep_file))} --out {shlex.quote(str(path))} resumes it",
+                  file=sys.stderr)
+        raise
     return path, rows
 
 

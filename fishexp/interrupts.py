@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from types import FrameType
+from typing import Any
 
 _REQUESTED = threading.Event()
 #: Nesting of :func:`catching` (a sweep's serial cases run inside the sweep's own): only the
@@ -41,6 +43,8 @@ def catching() -> Iterator[None]:
         yield
         return
     previous = signal.signal(signal.SIGINT, _handler)
+    hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(hook)
     if _DEPTH[0] == 0:
         _REQUESTED.clear()
     _DEPTH[0] += 1
@@ -49,8 +53,23 @@ def catching() -> Iterator[None]:
     finally:
         _DEPTH[0] -= 1
         signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = hook
         if _DEPTH[0] == 0:
             _REQUESTED.clear()
+
+
+def _quiet_unraisable(hook: Any) -> Any:
+    """``sys.unraisablehook`` that drops our own ``KeyboardInterrupt`` when it was raised where
+    Python cannot propagate it (a garbage-collector callback, a ``__del__``): it would print
+    "Exception ignored in ..." with a traceback; the request is recorded and :func:`check`
+    raises it at the next loop."""
+
+    def quiet(args: Any) -> None:
+        if isinstance(args.exc_value, KeyboardInterrupt) and _REQUESTED.is_set():
+            return
+        hook(args)
+
+    return quiet
 
 
 def check() -> None:

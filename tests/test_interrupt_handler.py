@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 
 import pytest
 
@@ -51,3 +52,21 @@ def test_a_second_interrupt_after_a_nested_block_is_still_ignored() -> None:
             reported = True
     assert reported
     interrupts.check()  # after the outermost block the request is gone
+
+
+def test_an_interrupt_python_cannot_raise_is_quiet_and_raised_at_the_next_check(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ctrl-C landing in a finaliser (a garbage-collector callback in a sweep's wait): Python
+    # prints "Exception ignored in ..." with a traceback and drops the KeyboardInterrupt.
+    class Finalised:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            signal.getsignal(signal.SIGINT)
+
+    printed: list[object] = []  # what would be printed as "Exception ignored in ..."
+    monkeypatch.setattr(sys, "unraisablehook", printed.append)
+    with interrupts.catching():
+        Finalised()  # (freed at once: the handler runs inside __del__)
+        assert printed == []
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.check()

@@ -99,6 +99,7 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
     code, err = _ctrl_c(proc, group)
     assert code == 130, err
     assert "Traceback" not in err
+    assert f"--out {out} resumes it" in err  # where the finished cases are, how to go on
     states = {d.name: _status(d) for d in (out / "cases").glob("*")}
     assert "interrupted" in states.values() and "failed" not in states.values()
     summary = read_csv(out / "summary.csv")

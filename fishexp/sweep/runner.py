@@ -182,9 +182,15 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
     futures = {pool.submit(run_case_in_worker, c.config, command, _case_dir(book, c)): c for c in pending}
     recorded: set[Any] = set()
     try:
-        for future in cf.as_completed(futures):
-            book.record(futures[future], future_result(future))
-            recorded.add(future)
+        remaining = set(futures)
+        while remaining:
+            done, remaining = cf.wait(remaining, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+            for future in sorted(done, key=lambda f: futures[f].index):
+                book.record(futures[future], future_result(future))
+                recorded.add(future)
+            # A Ctrl-C whose KeyboardInterrupt Python dropped (raised inside a garbage-collector
+            # callback) is still recorded: stop within half a second, not after the next case.
+            interrupts.check()
     except KeyboardInterrupt:
         (book.out / STOP_MARKER).touch()
         interrupt_pool(pool)
@@ -223,6 +229,7 @@ def _dask(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
     try:
         for future in as_completed(futures):
             book.record(futures[future], future_result(future))
+            interrupts.check()
     except KeyboardInterrupt:
         (book.out / STOP_MARKER).touch()
         client.cancel(list(futures))
