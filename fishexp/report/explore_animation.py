@@ -3,8 +3,8 @@
 
 The estimate's mean (changing at each replan) under the true field's contours, the readings
 taken so far, the path behind the fish and the fish itself (its heading, tail bias and
-amplitude). The background (axes and contours) is drawn once; each frame blits the moving
-artists onto it. A small frame and at most :data:`MAX_FRAMES` frames keep the file small.
+amplitude). The background (the axes) is drawn once; each frame blits the estimate and what
+lies over it onto it. A small frame and at most :data:`MAX_FRAMES` frames keep the file small.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
     lo, hi = float(np.min(maps["truth"])), float(np.max(maps["truth"]))
     image = ax.imshow(maps["mean"][0], extent=(x[0], x[-1], y[0], y[-1]), origin="lower", cmap="inferno",
                       vmin=lo, vmax=hi, aspect="equal", interpolation="bilinear")
-    ax.contour(x, y, maps["truth"], levels=6, colors="cyan", linewidths=0.6, alpha=0.7)
-    ax.plot([float(metrics["true_argmax_X"])], [float(metrics["true_argmax_Y"])], "*", color="cyan", ms=11,
-            mec="k")
+    contours = ax.contour(x, y, maps["truth"], levels=6, colors="cyan", linewidths=0.6, alpha=0.7)
+    star, = ax.plot([float(metrics["true_argmax_X"])], [float(metrics["true_argmax_Y"])], "*", color="cyan",
+                    ms=11, mec="k")
     behind, = ax.plot([], [], "-", color="white", lw=1.0)
     dots, = ax.plot([], [], ".", color="lime", ms=2)
     size = 0.035 * math.hypot(L1, L2)
@@ -62,4 +62,7 @@ def write_explore_animation(path: Path, explore: Columns, readings: Columns,
         stamp.set_text(f"t = {tk:.0f} s, {int(sel.sum())} readings")
 
     body, sweep, tail = fish
-    return write_gif(fig, path, [image, behind, dots, sweep, body, tail, stamp], frames, update)
+    # The image covers the axes and is redrawn every frame: the truth's contours and star must be
+    # redrawn over it (in the static background they would be painted over).
+    artists = [image, contours, star, behind, dots, sweep, body, tail, stamp]
+    return write_gif(fig, path, artists, frames, update)

@@ -149,6 +149,13 @@ def test_the_report_of_an_explore_run(runs: tuple[Path, Path]) -> None:
 
     with Image.open(gif) as im:
         assert im.n_frames > 10
+        for k in (0, im.n_frames // 2, im.n_frames - 1):
+            # The truth's cyan contours show over the estimate in every frame (the inferno
+            # colour map has no cyan), not only in the background the estimate covers.
+            im.seek(k)
+            rgb = np.asarray(im.convert("RGB")).astype(int)
+            cyan = (rgb[..., 1] > rgb[..., 0] + 60) & (rgb[..., 2] > rgb[..., 0] + 60)
+            assert cyan.sum() > 200, (k, int(cyan.sum()))
     check_page(b)
     assert not (b / "figures" / "explore.gif").exists()
     assert "explore.gif" not in (b / "report.html").read_text()
