@@ -25,11 +25,17 @@ def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.nda
     return xg, yg, build.pdf(spec).density(gx, gy, (L1, L2))
 
 
-def _bounds(spec: ExperimentSpec) -> dict[str, tuple[float, float]]:
+def _bounds(spec: ExperimentSpec, inputs: str) -> dict[str, tuple[float, float]]:
+    """The input boxes a planner or tracker on ``inputs`` enforces (a box drawn but not enforced
+    would read as a violation): the box of its own parametrisation, and the other one's where
+    the spec adds it (``u_box_in_alpha``, ``alpha_rates_in_u``)."""
     c = spec.constraints
     a0, aa = np.radians(c.alpha0_deg), np.radians(c.alpha_a_deg)
-    return {"alpha0": (float(a0[0]), float(a0[1])), "alpha_a": (float(aa[0]), float(aa[1])),
-            "u1": c.u1, "u2": c.u2}
+    alpha = {"alpha0": (float(a0[0]), float(a0[1])), "alpha_a": (float(aa[0]), float(aa[1]))}
+    u = {"u1": c.u1, "u2": c.u2}
+    if inputs == "alpha":
+        return {**alpha, **u} if c.u_box_in_alpha else alpha
+    return {**alpha, **u} if c.alpha_rates_in_u else u
 
 
 def _rate_bounds(spec: ExperimentSpec, inputs: str) -> dict[str, tuple[float, float]]:
@@ -77,7 +83,8 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     written.append(plots.save(plots.pdf_surface_figure(xg, yg, dens), out / "pdf_surface.png"))
     if plan is not None:
         written.append(plots.save(plots.plan_over_pdf_figure(plan, xg, yg, dens), out / "plan.png"))
-        written.append(plots.save(plots.inputs_figure(plan, _bounds(spec), "planned inputs"),
+        boxes = _bounds(spec, spec.plan.inputs)
+        written.append(plots.save(plots.inputs_figure(plan, boxes, "planned inputs"),
                                   out / "plan_inputs.png"))
         rates = _rate_bounds(spec, spec.plan.inputs)
         names = ("w1", "w2")
@@ -98,7 +105,8 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
             written.append(plots.save(plots.estimates_figure(
                 track, estimates, lambda a0: np.asarray(plant.k_moment(a0), dtype=float)),
                 out / "track_estimates.png"))
-        written.append(plots.save(plots.inputs_figure(track, _bounds(spec), "applied inputs", step=True),
+        boxes = _bounds(spec, spec.track.inputs)
+        written.append(plots.save(plots.inputs_figure(track, boxes, "applied inputs", step=True),
                                   out / "track_inputs.png"))
         written.append(plots.save(
             plots.rates_figure(_applied_rates(spec, track), ("w1", "w2"),
@@ -128,8 +136,8 @@ def _draw_explore(run_dir: Path, spec: ExperimentSpec, out: Path, animate: bool)
                    out / "explore_snapshots.png"),
         plots.save(ep.errors_figure(res.replans, res.metrics, spec.explore.localize_radius),
                    out / "explore_errors.png"),
-        plots.save(plots.inputs_figure(res.data, _bounds(spec), "applied inputs", step=True),
-                   out / "explore_inputs.png"),
+        plots.save(plots.inputs_figure(res.data, _bounds(spec, spec.track.inputs), "applied inputs",
+                                       step=True), out / "explore_inputs.png"),
     ]
     if animate:
         from fishexp.report.explore_animation import write_explore_animation

@@ -32,7 +32,7 @@ CAPTIONS: dict[str, str] = {
                            "where scoring stops).",
     "track_estimates.png": "The estimator's states over time: they should settle where the plant differs "
                            "from the controller's model.",
-    "track_inputs.png": "Applied inputs, held over each control period, with their box.",
+    "track_inputs.png": "Applied inputs, held over each control period, with the boxes the tracker enforces.",
     "track_rates.png": "Applied input changes per control period against the rate limits.",
     "track_solve_time.png": "NMPC solve time per control step, to compare with the control period.",
     "simulation.png": "Open-loop plant from rest under constant inputs: path, speed and yaw rate.",

@@ -1,0 +1,25 @@
+"""The input figures draw the boxes the planner or tracker enforces, and only those: a box drawn
+but not enforced (the eq. 45 u box of an alpha plan without ``u_box_in_alpha``) reads as a
+violation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fishexp.config import load_spec
+from fishexp.report.figures import _bounds
+
+
+def test_an_alpha_run_without_the_u_box_draws_only_the_alpha_box(experiments: Path) -> None:
+    spec = load_spec(experiments / "physical.yaml")
+    assert not spec.constraints.u_box_in_alpha
+    assert set(_bounds(spec, "alpha")) == {"alpha0", "alpha_a"}
+
+
+def test_the_u_box_is_drawn_where_it_is_enforced(experiments: Path) -> None:
+    spec = load_spec(experiments / "paper.yaml")  # alpha inputs with the u box on u(alpha)
+    assert spec.constraints.u_box_in_alpha
+    boxes = _bounds(spec, "alpha")
+    assert set(boxes) == {"alpha0", "alpha_a", "u1", "u2"} and boxes["u2"] == spec.constraints.u2
+    u_spec = load_spec(experiments / "physical.yaml", ["plan.inputs=u", "track.inputs=u"])
+    assert set(_bounds(u_spec, "u")) == {"u1", "u2"}
