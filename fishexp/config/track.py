@@ -142,7 +142,8 @@ class TrackSpec(Spec):
     mismatch: MismatchSpec = Field(default_factory=MismatchSpec)
     current: Pair = Field((0.0, 0.0), description="uniform water current (cx, cy) [m/s]")
     noise: NoiseSpec = Field(default_factory=NoiseSpec)
-    max_consecutive_failures: int = Field(5, ge=1, description="fail the run after this many in a row")
+    max_consecutive_failures: int = Field(5, ge=1, description="failed NMPC solves in a row a run "
+                                          "tolerates (one more fails it)")
     tol: float = Field(1e-6, gt=0, description="convergence tolerance of ipopt and fatrop")
     rti_iterations: int = Field(1, ge=1, description="rti: Gauss-Newton QPs per control step (1 = pure RTI)")
     rti_regularization: float = Field(

@@ -159,7 +159,10 @@ class _Run:
         if self.done is not None:
             return
         try:
-            self._iterate()
+            # Overflow in a diverging iterate is caught by the finiteness checks (a PlanningError
+            # naming the stage), not printed as numpy warnings.
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                self._iterate()
         except PlanningError as e:
             self.error = e
             self._finish(False, str(e))

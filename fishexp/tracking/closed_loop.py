@@ -79,6 +79,13 @@ def plant_rhs(scenario: Scenario) -> Callable[[np.ndarray, np.ndarray], np.ndarr
     return f
 
 
+def _first_line(status: str) -> str:
+    """A solver status in one line: CasADi's exceptions carry several lines of call sites; the
+    last says what went wrong."""
+    lines = [line.strip() for line in str(status).splitlines() if line.strip()]
+    return lines[-1] if len(lines) > 1 else (lines[0] if lines else "")
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -179,13 +186,18 @@ class ClosedLoop:
         if self._consecutive > self.scenario.max_consecutive_failures:
             raise TrackingError(
                 f"NMPC solver ({self.options.solver}) failed {self._consecutive} times in a row at "
-                f"t = {tj:.3f} s (limit {self.scenario.max_consecutive_failures}); last status: "
-                f"{res.status}"
+                f"t = {tj:.3f} s (at most {self.scenario.max_consecutive_failures} tolerated); last "
+                f"status: {_first_line(res.status)}"
             )
         p = res.p
         a = p if self.problem.inputs == "alpha" else np.concatenate(u_to_alpha(p[0], p[1]), axis=None)
         for _ in range(self.ratio if plant_steps is None else plant_steps):
-            self.x = rk4_step(self.f, self.x, a, self.h)
+            with np.errstate(over="ignore", invalid="ignore"):  # (a diverging plant: said below)
+                self.x = rk4_step(self.f, self.x, a, self.h)
+            if not np.all(np.isfinite(self.x)):
+                raise TrackingError(
+                    f"the plant's state became non-finite at t = {self.t + self.h:.3f} s: the plant "
+                    "diverged under these inputs (a plant unlike the model? see track.mismatch)")
             self.ps.append(p)
             self.xs.append(self.x.copy())
         self.p_prev = p

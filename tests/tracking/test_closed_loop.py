@@ -183,6 +183,18 @@ def test_too_many_consecutive_failures_raise(monkeypatch):
         case.run(controller=nmpc)
 
 
+def test_a_diverging_plant_fails_the_run_saying_so_without_numpy_warnings():
+    import warnings
+
+    case = physical(duration=6.0)
+    plant = case.scenario.plant
+    case = case.with_(plant=replace(plant, k_force=plant.k_force * 1e6))  # a plant unlike the model
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # (overflow in the plant: not printed)
+        with pytest.raises(TrackingError, match="the plant's state became non-finite at t = "):
+            case.run()
+
+
 def test_nan_solution_counts_as_failure(monkeypatch):
     case = physical(duration=6.0)
     nmpc = case.nmpc()
