@@ -168,14 +168,15 @@ def _explore(spec: ExperimentSpec, exploring: _Exploring, hooks: Hooks) -> Explo
 
     e = exploring.options.explore
     if e.strategy == "lawnmower" and e.row_spacing is None and hooks.warn is not None:
-        from fishexp.exploration.lawnmower import pattern_length
+        from fishexp.exploration.lawnmower import pass_time
         from fishexp.exploration.loop import row_spacing
 
-        spacing, top = row_spacing(exploring.options, exploring.fish), exploring.fish.speeds.top
-        if pattern_length(exploring.options.size, spacing) / top > e.duration:
-            hooks.warn(f"explore.duration {e.duration:g} s is too short for a lawnmower pass at the top "
-                       f"cruise speed ({top:.3g} m/s): one row at spacing {spacing:g} m, and the pass does "
-                       "not finish; set explore.row_spacing or a longer duration")
+        spacing, speed = row_spacing(exploring.options, exploring.fish), exploring.fish.speeds.cruise
+        z0 = exploring.fish.plan_problem.z0
+        if pass_time(exploring.options.size, spacing, speed, (float(z0[3]), float(z0[4]))) > e.duration:
+            hooks.warn(f"explore.duration {e.duration:g} s is too short for a lawnmower pass at the "
+                       f"cruise speed ({speed:.3g} m/s): one row at spacing {spacing:g} m, and the pass "
+                       "does not finish; set explore.row_spacing or a longer duration")
     try:
         solution = explore(exploring.options, exploring.fish, hooks.progress)
     except (TrackingError, PlanningError) as exc:

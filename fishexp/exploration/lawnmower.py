@@ -8,7 +8,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["default_row_spacing", "lawnmower_waypoints", "pattern_length", "pursuit_course"]
+__all__ = ["default_row_spacing", "lawnmower_waypoints", "pass_time", "pattern_length", "pursuit_course"]
+
+
+def _long_side_along_x(size: tuple[float, float]) -> tuple[tuple[float, float], bool]:
+    """The tank in a frame whose X is its long side, and whether that swaps the axes."""
+    return ((size[1], size[0]), True) if size[1] > size[0] else ((size[0], size[1]), False)
 
 
 def _rows(size: tuple[float, float], spacing: float) -> tuple[np.ndarray, float, float]:
@@ -20,8 +25,10 @@ def _rows(size: tuple[float, float], spacing: float) -> tuple[np.ndarray, float,
 
 
 def lawnmower_waypoints(size: tuple[float, float], spacing: float, step: float = 0.05) -> np.ndarray:
-    """Polyline ``(m, 2)`` of the pattern: rows along X joined by half circles, then back."""
-    ys, x0, x1 = _rows(size, spacing)
+    """Polyline ``(m, 2)`` of the pattern: rows along the tank's long side joined by half
+    circles, then back."""
+    frame, swapped = _long_side_along_x(size)
+    ys, x0, x1 = _rows(frame, spacing)
     pts = []
     for j, y in enumerate(ys):
         xa, xb = (x0, x1) if j % 2 == 0 else (x1, x0)
@@ -33,21 +40,33 @@ def lawnmower_waypoints(size: tuple[float, float], spacing: float, step: float =
             th = np.linspace(-np.pi / 2, np.pi / 2, max(3, math.ceil(np.pi * r / step)))
             pts.append(np.column_stack([xb + side * r * np.cos(th), y + r + r * np.sin(th)])[1:-1])
     forward = np.vstack(pts)
-    return np.vstack([forward, forward[::-1][1:]])  # and back, if time is left
+    both = np.vstack([forward, forward[::-1][1:]])  # and back, if time is left
+    return both[:, ::-1].copy() if swapped else both
 
 
 def pattern_length(size: tuple[float, float], spacing: float) -> float:
     """Length of one pass of the pattern (rows and turns)."""
-    ys, x0, x1 = _rows(size, spacing)
+    ys, x0, x1 = _rows(_long_side_along_x(size)[0], spacing)
     return len(ys) * (x1 - x0) + (len(ys) - 1) * math.pi * spacing / 2
 
 
-def default_row_spacing(size: tuple[float, float], duration: float, top_speed: float,
-                        localize_radius: float) -> float:
+def pass_time(size: tuple[float, float], spacing: float, speed: float,
+              start: tuple[float, float] | None = None) -> float:
+    """Seconds to swim one pass at ``speed``, with the way from ``start`` to the first row."""
+    transit = 0.0
+    if start is not None:
+        first = lawnmower_waypoints(size, spacing)[0]
+        transit = math.hypot(first[0] - start[0], first[1] - start[1])
+    return (transit + pattern_length(size, spacing)) / speed
+
+
+def default_row_spacing(size: tuple[float, float], duration: float, speed: float,
+                        localize_radius: float, start: tuple[float, float] | None = None) -> float:
     """SPEC §10: the narrowest spacing (1 cm steps, at least ``2 localize_radius``) whose
-    pattern finishes within the duration at the top cruise speed."""
+    pattern, from ``start``, finishes within the duration at ``speed`` (the speed the baseline's
+    reference swims: the fish's cruise speed)."""
     s = 2.0 * localize_radius
-    while s < size[1] and pattern_length(size, s) / top_speed > duration:
+    while s < min(size) and pass_time(size, s, speed, start) > duration:
         s += 0.01
     return round(s, 2)
 

@@ -95,7 +95,9 @@ def row_spacing(opts: ExplorationOptions, fish: FishSetup) -> float:
     e = opts.explore
     if e.row_spacing is not None:
         return e.row_spacing
-    return default_row_spacing(opts.size, e.duration, fish.speeds.top, e.localize_radius)
+    z0 = fish.plan_problem.z0
+    return default_row_spacing(opts.size, e.duration, fish.speeds.cruise, e.localize_radius,
+                               (float(z0[3]), float(z0[4])))
 
 
 def make_strategy(opts: ExplorationOptions, fish: FishSetup) -> Any:

@@ -10,7 +10,7 @@ import pytest
 
 import fishexp
 from fishexp.exploration.adapters import FishPlanner, fish_setup
-from fishexp.exploration.lawnmower import default_row_spacing, pattern_length
+from fishexp.exploration.lawnmower import default_row_spacing, lawnmower_waypoints, pass_time, pattern_length
 from fishexp.exploration.metrics import time_to_localize
 from fishexp.exploration.paths import Path
 from fishexp.exploration.strategies import memory_phi
@@ -52,6 +52,21 @@ def test_default_row_spacing() -> None:
     s = default_row_spacing(SIZE, 600.0, 0.0628, 0.2)
     assert s == 0.4 and pattern_length(SIZE, s) / 0.0628 <= 600.0
     assert default_row_spacing(SIZE, 300.0, 0.0628, 0.2) > 0.4
+    # From a start in the corner, the way to the first row counts too: the pass still finishes.
+    for duration in (300.0, 400.0, 500.0):
+        s = default_row_spacing(SIZE, duration, 0.0565, 0.2, (0.3, 0.2))
+        assert pass_time(SIZE, s, 0.0565, (0.3, 0.2)) <= duration
+        assert pass_time(SIZE, round(s - 0.01, 2), 0.0565, (0.3, 0.2)) > duration or s == 0.4
+
+
+def test_the_rows_run_along_the_long_side_of_the_tank() -> None:
+    wide = lawnmower_waypoints((6.0, 2.0), 0.5)
+    tall = lawnmower_waypoints((2.0, 6.0), 0.5)
+    assert np.allclose(tall, wide[:, ::-1])  # the same pattern, turned with the tank
+    assert np.ptp(tall[:, 1]) > 5.0 and np.ptp(tall[:, 0]) < 2.0
+    assert pattern_length((2.0, 6.0), 0.5) == pattern_length((6.0, 2.0), 0.5)
+    assert default_row_spacing((2.0, 6.0), 300.0, 0.0565, 0.2) == default_row_spacing((6.0, 2.0), 300.0,
+                                                                                        0.0565, 0.2)
 
 
 @pytest.mark.parametrize("strategy", ["lawnmower", "static", "greedy"])
