@@ -166,6 +166,8 @@ def explore(opts: ExplorationOptions, fish: FishSetup,
         t0 = time.perf_counter()
         ref = strategy.reference(ctx)
         t_plan = time.perf_counter() - t0
+        if k == 0 and getattr(strategy, "plan_time_s", None) is not None:
+            t_plan = strategy.plan_time_s  # a static plan reused from an earlier run: its own time
         refs.append(ref)
         rec: dict[str, Any] = {"plan_id": k, "t": t, "estimate_time_s": t_est, "target_time_s": t_tgt,
                                "plan_time_s": t_plan, "objective": ref.info.get("objective"),

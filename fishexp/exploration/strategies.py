@@ -125,8 +125,9 @@ def build_receding(planner: Planner, z0: np.ndarray, t0: float, duration: float,
 
 
 #: Static plans by (planner, start, duration, horizon, period, iterations): field-independent, so a
-#: sweep's worker plans each once.
-_STATIC_CACHE: dict[tuple[Any, ...], Path] = {}
+#: sweep's worker plans each once; with the seconds the plan took (what a run that reuses it
+#: reports as its cold plan time, so that the metric does not depend on the run's worker).
+_STATIC_CACHE: dict[tuple[Any, ...], tuple[Path, float]] = {}
 
 
 @dataclass
@@ -145,6 +146,8 @@ class StaticStrategy:
     iterations: int | None = 20
     polish_iterations: int = 10
     _plan: Path | None = None
+    #: Seconds the plan took to compute (also when it came from the cache), None before it exists.
+    plan_time_s: float | None = None
 
     def reference(self, ctx: ReplanContext) -> Path:
         if self._plan is not None:
@@ -152,6 +155,9 @@ class StaticStrategy:
         key = (self.planner.key, tuple(np.round(ctx.z, 9)), ctx.t, ctx.duration, self.horizon,
                self.period, self.iterations, self.polish_iterations)
         if key not in _STATIC_CACHE:
+            import time
+
+            t0 = time.perf_counter()
             from fishexp.pdfs import UniformPDF
 
             phi = UniformPDF().coefficients(ctx.basis)
@@ -164,8 +170,8 @@ class StaticStrategy:
                     plan = polished
             plan.info["ergodic_metric"] = float(ctx.basis.metric(plan.X, plan.Y, phi, plan.dt))
             plan.info["ergodic_metric_built"] = E_built
-            _STATIC_CACHE[key] = plan
-        self._plan = _STATIC_CACHE[key]
+            _STATIC_CACHE[key] = (plan, time.perf_counter() - t0)
+        self._plan, self.plan_time_s = _STATIC_CACHE[key]
         return self._plan
 
 

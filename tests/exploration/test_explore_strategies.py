@@ -94,3 +94,13 @@ def test_each_baseline_produces_a_feasible_tracked_path(strategy: str) -> None:
     i = np.rint(rd["t"] / spec.track.sim_dt).astype(int)
     assert np.allclose(rd["X"], c["X"][i]) and np.allclose(rd["Y"], c["Y"][i])
     assert res.metrics["path_length_m"] > 2.0  # it swims (about 6 cm/s)
+
+
+def test_a_reused_static_plan_reports_the_time_it_took_to_compute() -> None:
+    # The static plan is field-independent and reused by later runs of a process (a sweep's
+    # worker); its cold plan time must not depend on whether this run came first.
+    first, second = (fishexp.explore(short_spec("explore.strategy=static", "field.kind=random", f"seed={s}"))
+                     for s in (1, 2))
+    cold = first.replans["plan_time_s"][0]
+    assert cold > 0.05 and second.replans["plan_time_s"][0] == cold
+    assert second.metrics["replan_time_first_s"] >= cold
