@@ -28,31 +28,50 @@ def load_spec(path: str | Path, overrides: Sequence[str] | str | None = None) ->
     return config.load_spec(path, overrides)
 
 
+def _checked(spec: object, function: str) -> ExperimentSpec:
+    """``spec`` if it is a spec; a TypeError saying how to make one (a path or a dict given
+    instead failed with an AttributeError deep inside)."""
+    if not isinstance(spec, ExperimentSpec):
+        raise TypeError(f"fishexp.{function} needs the ExperimentSpec of fishexp.load_spec(path), "
+                        f"got {type(spec).__name__}")
+    return spec
+
+
+def _source(spec: ExperimentSpec) -> str:
+    """What an API error names instead of a file (a spec made in Python has none)."""
+    return f"<spec {spec.name}>"
+
+
 def plan(spec: ExperimentSpec, callback: Callable[[dict[str, float]], None] | None = None) -> PlanResult:
     """The ergodic plan of ``spec`` (SPEC §4); ``callback`` gets each iteration's record. Writes
     no file; raises :class:`fishexp.ComputationError` when the planner fails."""
-    return pipeline.plan_result(spec, pipeline.Hooks(iteration=callback))
+    spec = _checked(spec, "plan")
+    return pipeline.plan_result(spec, pipeline.Hooks(iteration=callback), _source(spec))
 
 
 def track(spec: ExperimentSpec, plan: PlanResult,
           progress: Callable[[int, int], None] | None = None) -> TrackResult:
     """The closed loop of ``spec``'s NMPC tracking ``plan`` against the plant (SPEC §5);
     ``progress(done, total)`` after each control step. Writes no file."""
+    spec = _checked(spec, "track")
     if not isinstance(plan, PlanResult):  # (an AttributeError deep inside said nothing useful)
         raise TypeError(f"track needs the PlanResult of fishexp.plan() or fishexp.read_run(...).plan, "
                         f"got {type(plan).__name__}")
-    return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress))
+    return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress), _source(spec))
 
 
 def explore(spec: ExperimentSpec, progress: Callable[[int, int], None] | None = None) -> ExploreResult:
     """The online exploration of ``spec``'s unknown field (SPEC §10: needs a ``field`` section);
     ``progress(simulated s, duration s)`` after each replan period. Writes no file; raises
     :class:`fishexp.InputError` for bad input, :class:`fishexp.ComputationError` when it fails."""
-    return pipeline.explore_result(spec, pipeline.Hooks(progress=progress))
+    spec = _checked(spec, "explore")
+    return pipeline.explore_result(spec, pipeline.Hooks(progress=progress), _source(spec))
 
 
 def run(spec: ExperimentSpec, out: str | Path | None = None) -> Path:
     """What ``fishexp run`` does: plan, track, and write a run directory (``out=None``:
     ``results/<stamp>-<name>``; an existing ``out`` is refused). Returns its path."""
-    path, _, _ = pipeline.full_run(spec, None if out is None else Path(out), ["fishexp.run"])
+    spec = _checked(spec, "run")
+    path, _, _ = pipeline.full_run(spec, None if out is None else Path(out), ["fishexp.run"],
+                                   source=_source(spec))
     return path

@@ -76,7 +76,8 @@ def snapshots_figure(maps: Mapping[str, np.ndarray], readings: Columns, replans:
     axes[0, 1].set_title(f"posterior std at t = {maps['t'][idx[-1]]:.0f} s", fontsize=9)
     for row, k in enumerate(idx, start=1):
         t = float(maps["t"][k])
-        sel = readings["t"] < t + 1e-9
+        # The readings this estimate was fitted on (the one taken at t goes into the next).
+        sel = np.arange(readings["t"].size) < int(replans["readings"][k])
         _image(axes[row, 0], maps["mean"][k], maps, vmin=lo, vmax=hi)
         axes[row, 0].plot(readings["X"][sel], readings["Y"][sel], ".", color="white", ms=1.5)
         est = (float(replans["argmax_X"][k]), float(replans["argmax_Y"][k]))

@@ -140,3 +140,19 @@ def test_invalid_input_raises_input_error_with_one_message_per_problem(tmp_path:
     assert all(p.startswith(f"{bad}:") for p in info.value.problems)
     with pytest.raises(fishexp.InputError, match="not a run directory"):
         fishexp.read_run(tmp_path)
+
+
+@pytest.mark.parametrize("function", ["plan", "explore", "run"])
+def test_a_path_instead_of_a_spec_is_a_type_error_saying_what_to_pass(function: str) -> None:
+    import fishexp
+
+    needs = rf"fishexp\.{function} needs the ExperimentSpec of fishexp\.load_spec"
+    with pytest.raises(TypeError, match=needs):
+        getattr(fishexp, function)("experiments/explore.yaml")
+
+
+def test_an_api_error_names_the_spec(experiments: Path) -> None:
+    import fishexp
+
+    with pytest.raises(fishexp.InputError, match=r"^<spec smoke>: field: "):
+        fishexp.explore(fishexp.load_spec(experiments / "smoke.yaml"))

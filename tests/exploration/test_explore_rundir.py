@@ -189,6 +189,24 @@ def test_read_run_show_and_plot_work_on_an_explore_run(runs: tuple[Path, Path], 
     assert math.isfinite(float(data.explore.metrics["map_rmse_final"]))
 
 
+def test_the_snapshots_count_the_readings_each_estimate_was_fitted_on(runs: tuple[Path, Path]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import fishexp
+    from fishexp.explore_plots import snapshots_figure
+
+    res = fishexp.read_run(runs[0]).explore
+    assert res is not None
+    fig = snapshots_figure(res.maps, res.readings, res.replans, res.metrics)
+    said = [ax.get_title() for ax in fig.axes if ax.get_title().startswith("estimate at")]
+    assert said and len(said) <= len(res.replans["t"])
+    for title in said:  # "estimate at t = 30 s (30 readings)": replans.csv's count at that t
+        t, n = float(title.split("t = ")[1].split(" s")[0]), int(title.split("(")[1].split(" ")[0])
+        k = int(np.argmin(np.abs(res.replans["t"] - t)))
+        assert n == int(res.replans["readings"][k]), title
+
+
 CORRUPTIONS = {
     "maps.npz": lambda p: p.write_bytes(p.read_bytes()[:100]),  # truncated: not a zip file
     "metrics.json": lambda p: p.write_text('{"explore": '),
