@@ -106,14 +106,13 @@ def _echo(quiet: bool) -> Callable[[str], None]:
 
 @app.command()
 def validate(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None) -> None:
-    """Check a spec: exit 0, or one line per problem (FILE:LINE: key.path: message) and exit 2.
+    """Check a spec or a sweep file (every case): exit 0, or one line per problem (FILE:LINE:
+    key.path: message) and exit 2.
 
     Writes nothing (``--out`` is accepted for symmetry with the other commands and ignored)."""
-    from fishexp.config import load_spec
+    from fishexp import commands
 
-    s = _guard(lambda: load_spec(spec, set_ or []))
-    _say(f"{spec}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
-               f"track {s.track.solver}/{s.track.inputs})")
+    _say(_guard(lambda: commands.validate(spec, set_ or [])))
 
 
 @app.command()

@@ -172,6 +172,24 @@ def explore(spec_path: Path, overrides: list[str], out: Path | None, argv: list[
 
 
 # ----------------------------------------------------------------------------- sweep / show / plot
+def validate(path: Path, overrides: list[str]) -> str:
+    """``fishexp validate``: a spec (with its overrides) or a sweep file and every case of it;
+    the line that says what was checked."""
+    from fishexp.config import read_yaml
+    from fishexp.sweep.spec import is_sweep_file, load_sweep
+
+    data, _ = read_yaml(Path(path))
+    if is_sweep_file(data):
+        if overrides:
+            raise InputError(f"--set: {path} is a sweep file; its cases vary the keys of its grid and zip")
+        sw = load_sweep(path)
+        return (f"{path}: ok (sweep {sw.spec.name}: {len(sw.cases)} cases of fishexp {sw.spec.command} on "
+                f"{sw.base_path.name})")
+    s = load_spec(path, overrides)
+    return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
+            f"track {s.track.solver}/{s.track.inputs})")
+
+
 def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: str | None,
           quiet: bool = False) -> tuple[Path, dict[str, dict[str, Any]]]:
     """``fishexp sweep``: validate every case, then run the pending ones."""

@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import ConfigDict, Field, ValidationError, field_validator
 
-from fishexp.config import format_errors, read_yaml, set_dotted, validate_data
+from fishexp.config import ExperimentSpec, format_errors, read_yaml, set_dotted, validate_data
 from fishexp.config.base import NoBoolAsNumber
 from fishexp.errors import InputError
 
@@ -88,10 +88,22 @@ class Sweep:
         return data
 
 
+#: Top-level sections of an experiment spec (a file with these and no ``base`` is not a sweep).
+SPEC_SECTIONS = frozenset(ExperimentSpec.model_fields) - {"name", "seed"}
+
+
+def is_sweep_file(data: dict[str, Any]) -> bool:
+    """Whether a YAML mapping is a sweep file (it names a base spec) rather than a spec."""
+    return "base" in data
+
+
 def load_sweep(path: Path | str) -> Sweep:
     """Read and validate a sweep file and every one of its cases (InputError otherwise)."""
     path = Path(path)
     data, lines = read_yaml(path)
+    if "base" not in data and set(data) & SPEC_SECTIONS:
+        raise InputError(f"{path}: an experiment spec, not a sweep file (a sweep names its base spec, "
+                         "then grid / zip / repeats: README 'Sweeps')")
     try:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:

@@ -228,3 +228,17 @@ def test_summary_keeps_integers_and_writes_flags_as_0_or_1() -> None:
     assert math.isnan(flat.pop("explore.time_to_localize_s"))  # null: the column stays, NaN
     assert flat == {"plan.iterations": 9, "plan.converged": 1, "plan.objective": 0.5, "seed": 3}
     assert isinstance(flat["plan.iterations"], int) and type(flat["plan.converged"]) is int
+
+
+def test_validate_checks_a_sweep_file_and_a_spec_is_not_a_sweep(experiments: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fishexp.cli import app
+
+    runner = CliRunner()
+    ok = runner.invoke(app, ["validate", str(experiments / "sweep-weights.yaml")])
+    assert ok.exit_code == 0 and "sweep weights: 6 cases of fishexp run on paper.yaml" in ok.stdout
+    wrong = runner.invoke(app, ["sweep", str(experiments / "smoke.yaml")])
+    assert wrong.exit_code == 2
+    (line,) = [x for x in wrong.stderr.splitlines() if x.strip()]
+    assert "an experiment spec, not a sweep file" in line
