@@ -29,6 +29,8 @@ app = typer.Typer(
 
 SpecArg = Annotated[Path, typer.Argument(help="Experiment spec (YAML), e.g. experiments/paper.yaml.",
                                           show_default=False)]
+ExploreSpecArg = Annotated[Path, typer.Argument(
+    help="Experiment spec (YAML) with a field section, e.g. experiments/explore.yaml.", show_default=False)]
 SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", metavar="KEY=VALUE", help="Override a spec key, e.g. --set plan.dt=0.05 (repeatable).")]
 OutOpt = Annotated[Path | None, typer.Option(
@@ -179,7 +181,7 @@ def run(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt 
 
 
 @app.command()
-def explore(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
+def explore(spec: ExploreSpecArg, set_: SetOpt = None, out: OutOpt = None, quiet: QuietOpt = False) -> None:
     """Online exploration of an unknown field (SPEC §10): estimate it, re-plan, find the hotspot."""
     from fishexp import commands
 

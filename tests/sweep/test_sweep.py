@@ -210,6 +210,11 @@ def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
     assert runner.invoke(app, ["sweep", str(sweep), "--workers", "1", "--out", str(out), "-q"]).exit_code == 0
     shown = runner.invoke(app, ["show", str(out), "--sort", "plan.ergodic_metric"])
     assert shown.exit_code == 0 and "plan.ergodic_weight" in shown.output
+    every = runner.invoke(app, ["show", str(out), "--all"], env={"COLUMNS": "100"})
+    assert every.exit_code == 0
+    # Every column readable in 100 characters: a key-value table per case, names not folded.
+    assert "track.rmse_position" in every.output and "plan.solve_time_s" in every.output
+    assert every.output.count("┏") == 2  # (two cases: two tables)
     plotted = runner.invoke(app, ["plot", str(out)])
     assert plotted.exit_code == 0 and (out / "figures" / "plan.ergodic_metric.png").is_file()
     case = next((out / "cases").iterdir())
