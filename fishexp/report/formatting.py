@@ -17,6 +17,31 @@ HEADLINE: dict[str, tuple[str, ...]] = {
 }
 
 
+#: Units of metrics whose name does not end in one (``_s``, ``_m``, ``_deg``); SI throughout.
+UNITS: dict[str, str] = {
+    "rmse_position": "m", "rmse_position_late": "m", "final_position_error": "m",
+    "max_position_error": "m", "rmse_heading": "rad", "settle_time": "s", "steady_speed": "m/s",
+    "turning_radius": "m", "path_length_m": "m", "max_alpha_rate": "rad/s",
+}
+
+
+def unit_of(name: str) -> str:
+    """The unit of a metric ``section.key`` (``""``: dimensionless or unknown)."""
+    key = name.rsplit(".", 1)[-1]
+    if key in UNITS:
+        return UNITS[key]
+    for suffix, unit in (("_s", "s"), ("_m", "m"), ("_deg", "deg")):
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def with_unit(name: str) -> str:
+    """``name [unit]`` where the metric has one."""
+    unit = unit_of(name)
+    return f"{name} [{unit}]" if unit else name
+
+
 def format_value(value: Any) -> str:
     """A metric as text: floats to 6 significant digits, a null (or NaN) as a dash (e.g. a
     hotspot never localised), everything else as Python prints it."""

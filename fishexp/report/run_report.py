@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from fishexp.report import html as h
-from fishexp.report.formatting import format_value, headline_rows, metric_rows
+from fishexp.report.formatting import format_value, headline_rows, metric_rows, with_unit
 from fishexp.rundir import atomic_write_text, read_json
 
 #: One line per figure: what it shows and what to look for.
@@ -94,7 +94,7 @@ def run_report_html(run_dir: Path, info: Mapping[str, Any] | None = None) -> str
                     f'{h.esc(plan_m.get("iterations"))} iterations: it is the best iterate found.</div>')
     head = headline_rows(metrics)
     if head:
-        body.append(h.cards([(k, format_value(v)) for k, v in head]))
+        body.append(h.cards([(with_unit(k), format_value(v)) for k, v in head]))
     figures = _figures(run_dir)
     if figures:
         body.append("<h2>Figures</h2>")
@@ -102,7 +102,7 @@ def run_report_html(run_dir: Path, info: Mapping[str, Any] | None = None) -> str
     if metrics:
         body.append("<h2>Metrics</h2>")
         rows = metric_rows(metrics)
-        body.append(h.table(["metric", "value"], [(k, format_value(v)) for k, v in rows],
+        body.append(h.table(["metric", "value"], [(with_unit(k), format_value(v)) for k, v in rows],
                             numeric=[False, True]))
     files = [f for f in CSV_FILES if (run_dir / f).is_file()]
     if files:

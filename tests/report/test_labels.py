@@ -1,6 +1,6 @@
-"""The input figures draw the boxes the planner or tracker enforces, and only those: a box drawn
-but not enforced (the eq. 45 u box of an alpha plan without ``u_box_in_alpha``) reads as a
-violation."""
+"""What the figures and pages say: the input figures draw the boxes the planner or tracker
+enforces, and only those (a box drawn but not enforced, the eq. 45 u box of an alpha plan
+without ``u_box_in_alpha``, reads as a violation); metrics carry their units."""
 
 from __future__ import annotations
 
@@ -23,3 +23,12 @@ def test_the_u_box_is_drawn_where_it_is_enforced(experiments: Path) -> None:
     assert set(boxes) == {"alpha0", "alpha_a", "u1", "u2"} and boxes["u2"] == spec.constraints.u2
     u_spec = load_spec(experiments / "physical.yaml", ["plan.inputs=u", "track.inputs=u"])
     assert set(_bounds(u_spec, "u")) == {"u1", "u2"}
+
+
+def test_metrics_carry_their_units() -> None:
+    from fishexp.report.formatting import unit_of, with_unit
+
+    assert with_unit("track.rmse_position") == "track.rmse_position [m]"
+    assert unit_of("plan.solve_time_s") == "s" and unit_of("explore.hotspot_error_final_m") == "m"
+    assert unit_of("simulate.steady_speed") == "m/s" and unit_of("track.rmse_heading") == "rad"
+    assert with_unit("plan.ergodic_metric") == "plan.ergodic_metric"  # dimensionless
