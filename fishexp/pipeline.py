@@ -249,7 +249,8 @@ def read_plan_dir(plan_dir: Path, spec: ExperimentSpec | None = None) -> PlanRes
     status = read_run_status(plan_dir)
     if status != "ok":
         raise InputError(f"{plan_dir}/run.json: status is {status!r}; track only a plan whose run is ok")
-    result = PlanResult.read(plan_dir, {}, spec)
+    metrics = read_json(plan_dir / "metrics.json", required=False).get("plan", {})
+    result = PlanResult.read(plan_dir, metrics if isinstance(metrics, dict) else {}, spec)
     if len(result.data["t"]) < 2:
         raise InputError(f"{plan_dir / 'plan.csv'}: not a plan (fewer than 2 rows)")
     return result
@@ -299,7 +300,7 @@ def track_run(spec: ExperimentSpec, plan_dir: Path, out: Path | None, argv: list
     tracking = _tracking(spec, source)
     run = open_run(spec, out)
     with run.running("track", argv, spec.seed, _report(run)):
-        run.write_csv("plan.csv", plan.data)  # the reference, so the run stands on its own
+        plan.write(run)  # the reference and its metrics, so the run stands on its own
         result = _track(spec, tracking, plan, hooks)
         result.write(run)
         run.info["plan_source"] = str(Path(plan_dir).resolve())

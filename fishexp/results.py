@@ -150,9 +150,10 @@ class PlanResult:
     def write(self, run: RunDirectory) -> None:
         """``plan.csv``, ``plan_iterations.csv`` and the ``plan`` section of ``metrics.json``."""
         run.write_csv("plan.csv", self.data)
-        its: dict[str, Any] = dict(self.iterations)
-        its["iteration"] = [int(i) for i in self.iterations["iteration"]]
-        run.write_csv("plan_iterations.csv", its)
+        if len(self.iterations["iteration"]):  # (a plan read without its iterations has none)
+            its: dict[str, Any] = dict(self.iterations)
+            its["iteration"] = [int(i) for i in self.iterations["iteration"]]
+            run.write_csv("plan_iterations.csv", its)
         if self.metrics:
             run.update_metrics("plan", self.metrics)
 

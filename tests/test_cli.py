@@ -199,6 +199,10 @@ def test_track_takes_a_plan_made_with_the_same_planning_settings(experiments: Pa
                                  "--out", str(ok), "-q"])
     assert result.exit_code == 0, result.output
     assert (ok / "plan.csv").read_text() == (plan / "plan.csv").read_text()
+    # The plan's metrics and iterations come along: the tracking run stands on its own.
+    assert (ok / "plan_iterations.csv").read_text() == (plan / "plan_iterations.csv").read_text()
+    tracked = json.loads((ok / "metrics.json").read_text())
+    assert tracked["plan"] == json.loads((plan / "metrics.json").read_text())["plan"] and "track" in tracked
     # Another plan section: its config.yaml would not repeat the run.
     bad = tmp_path / "bad"
     result = runner.invoke(app, ["track", smoke, "--plan", str(plan), "--set", "plan.harmonics=6",
