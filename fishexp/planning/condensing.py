@@ -112,9 +112,10 @@ def newton_system(
         M = _condense_sweep(A - B @ K, B, K, S, Q8, Hws, d.hess_gn)
     else:
         CT = (np.swapaxes(np.linalg.cholesky(Hws), 1, 2) @ T).reshape(m, m)
-        if chosen == "hessian" and not (d.hz_cross is not None and np.any(d.hz_cross)):
-            M = _condense_hessian(S, Sxy, Q, cols, hz, CT, d.hess_gn)
-        elif chosen in ("rows", "hessian"):  # hessian with coupled barrier blocks: rows
+        if chosen == "hessian":
+            coupled = d.hz_cross is not None and bool(np.any(d.hz_cross))
+            M = _condense_hessian(S, Sxy, Q, cols, hz, CT, d.hess_gn, coupled)
+        elif chosen == "rows":
             lam, V = np.linalg.eigh(Q)
             Fq = V * np.sqrt(np.maximum(lam, 0.0))[:, None, :]  # Q = Fq Fq^T (blocks PSD-clipped)
             FS = (np.swapaxes(Fq, 1, 2) @ S[:, cols, :]).reshape(k * (n + 1), m)
@@ -129,10 +130,11 @@ def newton_system(
 
 def _condense_hessian(
     S: np.ndarray, Sxy: np.ndarray, Q: np.ndarray, cols: list[int], hz: np.ndarray,
-    CT: np.ndarray, gn: np.ndarray,
+    CT: np.ndarray, gn: np.ndarray, coupled: bool = False,
 ) -> np.ndarray:
     """``M`` with the position Hessian ``gn^T gn`` + clipped 2x2 blocks formed first and
-    condensed as ``Sxy^T H Sxy`` (cheaper on short horizons)."""
+    condensed as ``Sxy^T H Sxy`` (cheaper on short horizons). ``coupled``: the other columns'
+    block is not diagonal (the u barrier's ``p1, p2`` coupling) and is clipped PSD as a block."""
     n1, m = S.shape[0], S.shape[2]
     H = gn.T @ gn
     # Q is block diagonal: the (X, Y) block, then decoupled non-negative diagonal entries;
@@ -144,7 +146,13 @@ def _condense_hessian(
     H.reshape(n1, 2, n1, 2)[idx, :, idx, :] += Qxy
     M = Sxy.T @ (H @ Sxy)
     other = [c for c in cols if c not in (3, 4)]
-    if other:
+    if other and coupled:  # Q's other block = Fo Fo^T, clipped PSD
+        io = [cols.index(c) for c in other]
+        lo, Vo = np.linalg.eigh(Q[:, io, :][:, :, io])
+        Fo = Vo * np.sqrt(np.maximum(lo, 0.0))[:, None, :]
+        FSo = np.swapaxes(Fo, 1, 2) @ S[:, other, :]
+        X = np.concatenate([FSo.reshape(-1, m), CT], axis=0)
+    elif other:
         FSo = np.sqrt(np.maximum(hz[:, other], 0.0))[:, :, None] * S[:, other, :]
         X = np.concatenate([FSo.reshape(-1, m), CT], axis=0)
     else:
