@@ -174,6 +174,23 @@ def _relu_sq(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, width: np.ndarray):
     return float(np.sum(v * v)), 2.0 * v / width, 2.0 * active / width**2
 
 
+def _relu_sq_value(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, width: np.ndarray) -> float:
+    """The value of :func:`_relu_sq` alone (the same operations: the same number), for the line
+    search's many objective evaluations."""
+    v = (np.minimum(x - lo, 0.0) + np.maximum(x - hi, 0.0)) / width
+    return float(np.sum(v * v))
+
+
+def _u_barrier_value(z: np.ndarray, b: Bounds) -> float:
+    """The value of :func:`_u_barrier` alone (``u(alpha)`` as :func:`u_and_jacobian` computes it)."""
+    if b.u_lo is None or b.u_hi is None or b.u_width is None:
+        raise ValueError("the problem has no u box")
+    a0, aa = z[:, 6], z[:, 7]
+    s = aa * aa
+    u = np.stack([s * (3.0 - 1.5 * a0 * a0 - 0.375 * s), s * a0], axis=-1)
+    return _relu_sq_value(u, b.u_lo, b.u_hi, b.u_width)
+
+
 def _u_barrier(z: np.ndarray, b: Bounds) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Barrier of the u box on ``u(alpha)`` (``PlanProblem.u_box``): value, its gradient, the
     diagonal of its Gauss-Newton Hessian ``J^T diag(h) J`` on ``z[:, 6:8]`` and that block's
@@ -207,10 +224,10 @@ def objective_parts(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> Objec
     E = float(problem.basis.metric(z[:, 3], z[:, 4], problem.phi, problem.dt))
     effort = 0.5 * problem.dt * float(np.einsum("ij,jk,ik->", w, problem.control_weight, w))
     b = problem.bounds
-    bz, _, _ = _relu_sq(z[:, b.z_index], b.z_lo, b.z_hi, b.z_width)
-    bw, _, _ = _relu_sq(w, b.w_lo, b.w_hi, b.w_width)
+    bz = _relu_sq_value(z[:, b.z_index], b.z_lo, b.z_hi, b.z_width)
+    bw = _relu_sq_value(w, b.w_lo, b.w_hi, b.w_width)
     if b.u_lo is not None:
-        bw += _u_barrier(z, b)[0]
+        bw += _u_barrier_value(z, b)
     barrier = problem.barrier_weight * (bz + bw)
     J = problem.ergodic_weight * E + effort + barrier
     return ObjectiveParts(J, E, effort, barrier)

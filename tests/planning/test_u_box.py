@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fishexp import build
 from fishexp.config import validate_data
@@ -91,3 +93,20 @@ def test_a_plan_with_the_plant_law_is_a_true_plant_law_trajectory():
     res = solve(p, pto())
     spec = spec_of(model={"preset": "paper_literal"}, plan={"inputs": "alpha", "k_moment": "plant"})
     assert plan_reintegration_error(plan_columns(res.t, res.z, res.w, "alpha"), spec) < 5e-4
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 2.0))
+@settings(max_examples=40, deadline=None)
+def test_the_line_search_barrier_is_the_derivatives_barrier_to_the_bit(seed: int, spread: float) -> None:
+    # objective_parts evaluates the barriers without their derivatives: the very same numbers.
+    from fishexp.planning.problem import _relu_sq, _relu_sq_value, _u_barrier, _u_barrier_value
+
+    p = alpha_problem(u_box())
+    rng = np.random.default_rng(seed)
+    z = np.zeros((p.n_intervals + 1, 8))
+    z[:, 6] = rng.uniform(-1.0, 1.0, z.shape[0]) * spread
+    z[:, 7] = rng.uniform(0.0, 0.6, z.shape[0]) * spread
+    b = p.bounds
+    assert _u_barrier_value(z, b) == _u_barrier(z, b)[0]
+    x = rng.normal(size=(p.n_intervals + 1, 2)) * spread
+    assert _relu_sq_value(x, b.w_lo, b.w_hi, b.w_width) == _relu_sq(x, b.w_lo, b.w_hi, b.w_width)[0]
