@@ -16,6 +16,9 @@ Weight3 = float | tuple[float, float, float]
 
 #: Prefix of a cross-field error message naming the sub-path it is about.
 PATH_TAG = re.compile(r"^\[([A-Za-z0-9_.]+)\] ")
+#: Prefix of an error message about its key *and* a sibling key (``[~horizon] ``): the error is
+#: reported at the sibling when only the sibling came from ``--set``.
+SIBLING_TAG = re.compile(r"^\[~([A-Za-z0-9_]+)\] ")
 
 
 def at_path(path: str, message: str) -> ValueError:
@@ -24,6 +27,11 @@ def at_path(path: str, message: str) -> ValueError:
     Cross-field validators can only raise at the level of the model that holds both fields;
     the prefix lets the error formatter point at the exact key anyway."""
     return ValueError(f"[{path}] {message}")
+
+
+def with_sibling(sibling: str, message: str) -> str:
+    """``message`` about its key and the sibling key ``sibling`` (see :data:`SIBLING_TAG`)."""
+    return f"[~{sibling}] {message}"
 
 
 def raise_all(problems: list[ValueError]) -> None:

@@ -8,7 +8,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from fishexp.config.base import PATH_TAG, Boolean
+from fishexp.config.base import PATH_TAG, SIBLING_TAG, Boolean
 
 Lines = Mapping[tuple[str, ...], int]
 
@@ -31,7 +31,11 @@ def format_errors(
         if tag is not None:
             alternatives.setdefault(tuple(path), []).append(tag)
     merged: set[tuple[str, ...]] = set()
+    paths = [tuple(p) for _, p, _, _ in errors]
     for err, path, node, tag in errors:
+        if err["type"] == "too_short" and any(len(q) > len(path) and q[: len(path)] == tuple(path)
+                                              for q in paths):
+            continue  # (`[foo]` is an invalid item, not also a list "with 0 items after validation")
         if tag is not None and len(alternatives[tuple(path)]) > 1:
             # `Q: [1, 1]` fails every member of `float | tuple[float, float, float]`: one problem.
             if tuple(path) in merged:
@@ -54,6 +58,12 @@ def _line(err: Any, path: list[str], node: Any, msg: str, source: str, lines: Li
     if tagged:
         path.extend(tagged.group(1).split("."))
         msg = msg[tagged.end():]
+    sibling = SIBLING_TAG.match(msg)
+    if sibling:
+        msg = msg[sibling.end():]
+        other = [*path[:-1], sibling.group(1)]
+        if path and not _overridden(path, overridden) and _overridden(other, overridden):
+            path = other  # (`--set plan.horizon=5.05` broke it, not the file's plan.dt)
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
     elif err["type"] in ("union_tag_invalid", "union_tag_not_found"):
@@ -61,15 +71,20 @@ def _line(err: Any, path: list[str], node: Any, msg: str, source: str, lines: Li
         if isinstance(node, Mapping) and "kind" in node:
             path.append("kind")
     keypath = ".".join(path) or "(top level)"
-    # Overridden: the key itself, a key above it, or (`--set track.Q.0=5` on a missing list)
-    # one below it.
-    if any(tuple(path[: len(p)]) == p or (path and p[: len(path)] == tuple(path)) for p in overridden):
+    if _overridden(path, overridden):
         where = "--set"
     else:
         line = next((lines[tuple(path[:n])] for n in range(len(path), 0, -1)
                      if tuple(path[:n]) in lines), 1)
         where = f"{source}:{line}"
     return f"{where}: {keypath}: {msg}"
+
+
+def _overridden(path: list[str], overridden: set[tuple[str, ...]]) -> bool:
+    """Whether ``path`` came from ``--set``: the key itself, a key above it, or (``--set
+    track.Q.0=5`` on a list the file lacks) one below it."""
+    return any(tuple(path[: len(p)]) == p or (bool(path) and p[: len(path)] == tuple(path))
+               for p in overridden)
 
 
 #: How pydantic names the members of a union of plain types in an error's location.

@@ -7,7 +7,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator
 
-from fishexp.config.base import Spec, Weight2, diag_weight, divides, non_negative_weights
+from fishexp.config.base import Spec, Weight2, diag_weight, divides, non_negative_weights, with_sibling
 
 
 class InitialStateSpec(Spec):
@@ -68,9 +68,9 @@ class PlanSpec(Spec):
         horizon = info.data.get("horizon")
         if horizon is not None:
             if v > horizon:
-                raise ValueError(f"dt = {v} is larger than the horizon {horizon}")
+                raise ValueError(with_sibling("horizon", f"dt = {v} is larger than the horizon {horizon}"))
             if not divides(v, horizon):
-                raise ValueError(f"dt = {v} does not divide the horizon {horizon}")
+                raise ValueError(with_sibling("horizon", f"dt = {v} does not divide the horizon {horizon}"))
         return v
 
     @field_validator("u_box_margin")

@@ -16,6 +16,7 @@ from fishexp.config.base import (
     at_path,
     divides,
     non_negative_weights,
+    with_sibling,
 )
 from fishexp.config.physics import ParamsSpec
 
@@ -163,7 +164,8 @@ class TrackSpec(Spec):
     @model_validator(mode="after")
     def _horizons(self) -> TrackSpec:
         if not divides(self.sample_time, self.horizon) or self.sample_time > self.horizon:
-            raise at_path("sample_time", f"{self.sample_time} does not divide the horizon {self.horizon}")
+            raise at_path("sample_time", with_sibling(
+                "horizon", f"{self.sample_time} does not divide the horizon {self.horizon}"))
         if self.control_horizon is not None:
             if self.control_horizon > self.horizon + 1e-12:
                 raise at_path("control_horizon", f"{self.control_horizon} is longer than the prediction "

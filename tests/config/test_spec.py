@@ -177,6 +177,24 @@ def test_one_override_may_be_a_plain_string(tmp_path: Path) -> None:
     assert load_spec(write(tmp_path, "name: t\n"), "plan.harmonics=6").plan.harmonics == 6
 
 
+def test_a_rule_between_two_keys_blames_the_one_set_on_the_command_line(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: t\nplan:\n  horizon: 5.0\n  dt: 0.1\n")
+    assert problems(path, ["plan.horizon=5.05"]) == [
+        "--set: plan.horizon: dt = 0.1 does not divide the horizon 5.05"]
+    assert problems(path, ["plan.dt=0.3"]) == ["--set: plan.dt: dt = 0.3 does not divide the horizon 5.0"]
+    bad = write(tmp_path, "name: t\nplan:\n  horizon: 5.0\n  dt: 0.3\n", "bad.yaml")
+    assert problems(bad) == [f"{bad}:4: plan.dt: dt = 0.3 does not divide the horizon 5.0"]
+    assert problems(path, ["track.sample_time=0.5", "track.horizon=1.2"])[0].startswith(
+        "--set: track.sample_time: 0.5 does not divide the horizon 1.2")
+
+
+def test_an_invalid_list_item_is_one_problem(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: t\n")
+    (only,) = problems(path, ["track.ekf.states=[foo]"])
+    assert only.startswith("--set: track.ekf.states.0: Input should be 'k_moment'")
+    assert problems(path, ["track.ekf.states=[]"])[0].startswith("--set: track.ekf.states: ")
+
+
 def test_set_with_bad_key_or_value_says_set(tmp_path: Path) -> None:
     path = write(tmp_path, "name: t\n")
     assert problems(path, ["plan.bogus=1"]) == ["--set: plan.bogus: unknown key"]
