@@ -77,10 +77,6 @@ class ExperimentSpec(Spec):
             track["control_horizon"] = tp
         if track.get("sim_dt") is None and number(delta) and delta > 0:
             track["sim_dt"] = delta / 20
-        if data.get("field") is not None and isinstance(data.get("explore", {}), Mapping):
-            # An exploration runs for explore.duration (it replaces track.duration): say so.
-            default = ExploreSpec.model_fields["duration"].default
-            horizon = (data.get("explore") or {}).get("duration", default)
         if track.get("duration") is None and number(horizon) and horizon > 0:
             track["duration"] = horizon
         data["track"] = track

@@ -114,10 +114,3 @@ def test_a_field_grid_is_read_relative_to_the_spec(tmp_path: Path) -> None:
     np.save(tmp_path / "map.npy", np.arange(12.0).reshape(3, 4))
     s = load_spec(spec_file(tmp_path, base="name: x\nfield:\n  kind: grid\n  file: map.npy\n"))
     assert s.field is not None and Path(s.field.file or "").is_absolute()
-
-
-def test_an_exploration_states_its_own_duration_as_the_tracking_duration(tmp_path: Path) -> None:
-    # explore.duration replaces track.duration (SPEC §10): config.yaml says what ran.
-    assert load_spec(spec_file(tmp_path), ["explore.duration=60"]).track.duration == 60.0
-    assert load_spec(spec_file(tmp_path)).track.duration == 600.0
-    assert load_spec(spec_file(tmp_path, base="name: x\nplan:\n  horizon: 5\n")).track.duration == 5.0
