@@ -163,7 +163,7 @@ def _explore_summary(m: dict[str, Any]) -> str:
 def explore(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str], echo: Echo = _noop,
             quiet: bool = False) -> Path:
     """``fishexp explore``: online exploration of the spec's unknown field (SPEC §10)."""
-    spec = load_spec(spec_path, overrides)
+    spec = load_spec(spec_path, overrides, command="explore")
     with progress_bar("explore [simulated s]", quiet) as update:
         hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"))
         path, result = pipeline.explore_run(spec, out, argv, hooks, str(spec_path))
@@ -186,6 +186,8 @@ def validate(path: Path, overrides: list[str]) -> str:
         return (f"{path}: ok (sweep {sw.spec.name}: {len(sw.cases)} cases of fishexp {sw.spec.command} on "
                 f"{sw.base_path.name})")
     s = load_spec(path, overrides)
+    if s.field is not None:  # an exploration's spec: what fishexp explore would refuse, too
+        s = load_spec(path, overrides, command="explore")
     return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
             f"track {s.track.solver}/{s.track.inputs})")
 

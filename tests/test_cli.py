@@ -88,6 +88,28 @@ def test_debug_shows_the_traceback(experiments: Path) -> None:
     assert stop.value.code == 2
 
 
+def test_a_field_section_changes_nothing_for_the_other_commands(experiments: Path, tmp_path: Path) -> None:
+    # physical.yaml plus a field section: run with direct (which explore refuses) still runs,
+    # for the plan's horizon; validate checks it for explore too, at the key.
+    sets = ["--set", "field.kind=random", "--set", "plan.method=direct", "--set", "plan.horizon=4",
+            "--set", "track.duration=2", "--set", "plan.max_iterations=3"]
+    spec = str(experiments / "physical.yaml")
+    out = tmp_path / "r"
+    assert runner.invoke(app, ["run", spec, *sets, "--out", str(out), "-q"]).exit_code == 0
+    assert float(read_csv_column(out / "track.csv", "t")[-1]) == pytest.approx(2.0)
+    checked = runner.invoke(app, ["validate", spec, *sets])
+    assert checked.exit_code == 2
+    assert "--set: plan.method: the exploration re-plans with pto" in checked.stderr
+    explored = runner.invoke(app, ["explore", spec, *sets, "--out", str(tmp_path / "e")])
+    assert explored.exit_code == 2 and "plan.method" in explored.stderr and not (tmp_path / "e").exists()
+
+
+def read_csv_column(path: Path, name: str) -> list[str]:
+    from fishexp.csvio import read_csv
+
+    return list(read_csv(path)[name])
+
+
 def test_validate_ok(experiments: Path) -> None:
     result = runner.invoke(app, ["validate", str(experiments / "paper.yaml")])
     assert result.exit_code == 0 and "ok" in result.output

@@ -7,7 +7,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import Field, model_validator
+from pydantic import Field, ValidationInfo, model_validator
 
 from fishexp.config.base import Spec, at_path, divides, raise_all
 from fishexp.config.explore import EstimateSpec, ExploreSpec, FieldSpec, SensorSpec, TargetSpec
@@ -83,7 +83,7 @@ class ExperimentSpec(Spec):
         return data
 
     @model_validator(mode="after")
-    def _cross(self) -> ExperimentSpec:
+    def _cross(self, info: ValidationInfo) -> ExperimentSpec:
         found: list[ValueError] = []  # every problem at once (raise_all)
         s = self.plan.initial_state
         L1, L2 = self.domain.size
@@ -114,8 +114,22 @@ class ExperimentSpec(Spec):
                                      f"the initial inputs give u = ({u1:.4g}, {u2:.4g}), outside the u box "
                                      f"u1 in {list(c.u1)}, u2 in {list(c.u2)}"))
         found += self._exploration_problems()
+        if (info.context or {}).get("command") == "explore":
+            found += self._explore_only_problems()
         raise_all(found)
         return self
+
+    def _explore_only_problems(self) -> list[ValueError]:
+        """What ``fishexp explore`` cannot use and the other commands can (SPEC §10: the
+        exploration sections are optional for them, and a field section alone changes nothing)."""
+        found = []
+        if self.plan.method != "pto":
+            found.append(at_path("plan.method", "the exploration re-plans with pto (warm-started), "
+                                 f"not {self.plan.method}"))
+        if self.plan.inputs != self.track.inputs:
+            found.append(at_path("track.inputs", "the exploration needs the tracker and the planner on "
+                                 f"the same inputs (plan.inputs is {self.plan.inputs})"))
+        return found
 
     def _exploration_problems(self) -> list[ValueError]:
         """The rules of SPEC §10 that span sections (only when there is a field to explore)."""
@@ -128,12 +142,6 @@ class ExperimentSpec(Spec):
                 if not (0 <= peak.centre[0] <= L1 and 0 <= peak.centre[1] <= L2):
                     found.append(at_path(f"field.peaks.{i}.centre",
                                          f"{list(peak.centre)} is outside the domain [0, {L1}] x [0, {L2}]"))
-        if self.plan.method != "pto":
-            found.append(at_path("plan.method", "the exploration re-plans with pto (warm-started), "
-                                 f"not {self.plan.method}"))
-        if self.plan.inputs != self.track.inputs:
-            found.append(at_path("track.inputs", "the exploration needs the tracker and the planner on "
-                                 f"the same inputs (plan.inputs is {self.plan.inputs})"))
         dt, e = self.plan.dt, self.explore
         for key in ("horizon", "duration", "replan_period"):
             value = getattr(e, key)

@@ -22,23 +22,27 @@ def validate_data(
     lines: Mapping[tuple[str, ...], int] | None = None,
     base_dir: Path | None = None,
     overridden: set[tuple[str, ...]] | None = None,
+    command: str | None = None,
 ) -> ExperimentSpec:
-    """Validate a spec mapping; InputError lists every problem, one line each."""
+    """Validate a spec mapping; InputError lists every problem, one line each. ``command``
+    (``"explore"``) adds the rules only that command has (what the exploration cannot use)."""
+    context = {"base_dir": str(base_dir or Path(".")), "command": command}
     try:
-        return ExperimentSpec.model_validate(data, context={"base_dir": str(base_dir or Path("."))})
+        return ExperimentSpec.model_validate(data, context=context)
     except ValidationError as exc:
         raise InputError(format_errors(exc, source, data, lines or {}, overridden or set())) from None
 
 
-def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None) -> ExperimentSpec:
+def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None,
+              command: str | None = None) -> ExperimentSpec:
     """Read, override and validate a spec file (:class:`~fishexp.errors.InputError` with one
     line per problem otherwise). ``overrides``: ``KEY=VALUE`` strings as ``--set`` takes them
-    (one string is one override)."""
+    (one string is one override); ``command``: see :func:`validate_data`."""
     path = Path(path)
     data, lines = read_yaml(path)
     items = [overrides] if isinstance(overrides, str) else list(overrides or [])
     data, touched = apply_overrides(data, items)
-    return validate_data(data, str(path), lines, path.parent, touched)
+    return validate_data(data, str(path), lines, path.parent, touched, command)
 
 
 def dump_spec(spec: ExperimentSpec) -> str:

@@ -77,14 +77,17 @@ class FishSetup:
 
 
 def fish_setup(spec: ExperimentSpec) -> FishSetup:
-    """The fish side of ``spec``'s exploration (what it cannot use, e.g. ``plan.method: direct``,
-    the spec's validation refuses: ``ExperimentSpec._exploration_problems``)."""
+    """The fish side of ``spec``'s exploration; ValueError for what the exploration cannot use
+    (``fishexp explore`` has refused it already at its file line: ``load_spec(...,
+    command="explore")``; a spec validated for another command reaches this check)."""
     from fishexp import build
     from fishexp.planning import PtoOptions
 
     options = build.plan_options(spec)
-    if not isinstance(options, PtoOptions):  # (validated; for the type)
-        raise TypeError(f"the exploration re-plans with pto, got {type(options).__name__}")
+    if not isinstance(options, PtoOptions):
+        raise ValueError("plan.method: the exploration re-plans with pto (warm-started), not direct")
+    if spec.plan.inputs != spec.track.inputs:
+        raise ValueError("track.inputs: the exploration needs the tracker and the planner on the same inputs")
     tpl = replace(build.plan_problem(spec), horizon=spec.explore.horizon)
     control = build.control_problem(spec)
     blob = json.dumps({k: spec.resolved()[k] for k in ("model", "domain", "constraints", "plan")},

@@ -145,7 +145,8 @@ def load_sweep(path: Path | str) -> Sweep:
                 problems.extend(bad)
                 continue
             try:
-                resolved = validate_data(case_data, str(base_path), base_lines, base_path.parent).resolved()
+                resolved = validate_data(case_data, str(base_path), base_lines, base_path.parent,
+                                         command=spec.command).resolved()
             except InputError as exc:
                 for problem in exc.problems:
                     bad_key = problem.split(": ")[1] if problem.count(": ") >= 2 else ""

@@ -70,14 +70,16 @@ def test_bad_exploration_input_names_file_line_and_key(tmp_path: Path, extra: st
     ("  method: direct\n", "plan.method", "re-plans with pto"),
     ("track:\n  inputs: u\n", "track.inputs", "same inputs"),
 ])
-def test_what_the_exploration_cannot_use_is_refused_when_validated(
+def test_what_the_exploration_cannot_use_is_refused_for_explore_only(
     tmp_path: Path, extra: str, key: str, words: str
 ) -> None:
-    # `fishexp validate` says what `fishexp explore` would refuse, at the key's line.
+    # `fishexp explore` (and `validate` of a spec with a field section) say it at the key's line;
+    # the other commands may use the spec as it is (SPEC §10: the sections are optional for them).
     base = BASE.replace("  dt: 0.5\n", "  dt: 0.5\n" + extra) if key.startswith("plan") else BASE + extra
     path = spec_file(tmp_path, base=base)
+    assert load_spec(path).field is not None
     with pytest.raises(InputError) as info:
-        load_spec(path)
+        load_spec(path, command="explore")
     (problem,) = info.value.problems
     line = 1 + base.splitlines().index(extra.splitlines()[-1])
     assert problem.startswith(f"{path}:{line}: {key}:") and words in problem
