@@ -73,7 +73,9 @@ def _checked(cols: Mapping[str, np.ndarray], names: tuple[str, ...], path: Path)
     return {n: np.asarray(cols[n]) for n in cols}
 
 
-def _read(path: Path, names: tuple[str, ...]) -> Columns:
+def read_columns(path: Path, names: tuple[str, ...]) -> Columns:
+    """A CSV of a run directory with at least the columns ``names`` (numeric but for
+    :data:`TEXT_COLUMNS`); InputError naming the file otherwise."""
     try:
         return _checked(read_csv(path), names, path)
     except (OSError, ValueError) as exc:
@@ -161,9 +163,9 @@ class PlanResult:
     def read(cls, run_dir: Path, metrics: dict[str, Any], spec: ExperimentSpec | None) -> PlanResult:
         run_dir = Path(run_dir)
         its_path = run_dir / "plan_iterations.csv"
-        its = _read(its_path, ITERATION_COLUMNS) if its_path.is_file() else {
+        its = read_columns(its_path, ITERATION_COLUMNS) if its_path.is_file() else {
             k: np.zeros(0) for k in ITERATION_COLUMNS}
-        return cls(_read(run_dir / "plan.csv", PLAN_COLUMNS), its, dict(metrics), spec)
+        return cls(read_columns(run_dir / "plan.csv", PLAN_COLUMNS), its, dict(metrics), spec)
 
     def plot(self, ax: Any = None) -> Any:
         """The plan over the target PDF's contours (paper Fig. 6); returns the Axes."""
@@ -250,10 +252,11 @@ class TrackResult:
              spec: ExperimentSpec | None) -> TrackResult:
         run_dir = Path(run_dir)
         sp = run_dir / "track_solver.csv"
-        solver = _read(sp, SOLVER_COLUMNS) if sp.is_file() else {k: np.zeros(0) for k in SOLVER_COLUMNS}
+        solver = (read_columns(sp, SOLVER_COLUMNS) if sp.is_file()
+                  else {k: np.zeros(0) for k in SOLVER_COLUMNS})
         if "status" in solver:
             solver["status"] = solver["status"].astype(str)
-        return cls(_read(run_dir / "track.csv", TRACK_COLUMNS), solver, dict(metrics), plan, spec)
+        return cls(read_columns(run_dir / "track.csv", TRACK_COLUMNS), solver, dict(metrics), plan, spec)
 
     def plot(self, ax: Any = None) -> Any:
         """Planned versus closed-loop path over the PDF (paper Fig. 7); returns the Axes."""
@@ -317,10 +320,10 @@ class ExploreResult:
     @classmethod
     def read(cls, run_dir: Path, metrics: dict[str, Any], spec: ExperimentSpec | None) -> ExploreResult:
         run_dir = Path(run_dir)
-        data = _read(run_dir / "explore.csv", EXPLORE_COLUMNS)
+        data = read_columns(run_dir / "explore.csv", EXPLORE_COLUMNS)
         data["plan_id"] = data["plan_id"].astype(int)
-        readings = _read(run_dir / "readings.csv", READING_COLUMNS)
-        replans = _read(run_dir / "replans.csv", REPLAN_COLUMNS)
+        readings = read_columns(run_dir / "readings.csv", READING_COLUMNS)
+        replans = read_columns(run_dir / "replans.csv", REPLAN_COLUMNS)
         try:
             with np.load(run_dir / "maps.npz", allow_pickle=False) as npz:
                 maps = {k: np.asarray(npz[k]) for k in MAP_KEYS}
@@ -385,7 +388,8 @@ def read_run(path: Path | str) -> RunData:
     plan = PlanResult.read(path, metrics.get("plan", {}), spec) if (path / "plan.csv").is_file() else None
     track = (TrackResult.read(path, metrics.get("track", {}), plan, spec)
              if (path / "track.csv").is_file() else None)
-    sim = _read(path / "simulation.csv", ("t", "X", "Y")) if (path / "simulation.csv").is_file() else None
+    sim_path = path / "simulation.csv"
+    sim = read_columns(sim_path, ("t", "X", "Y")) if sim_path.is_file() else None
     explore = (ExploreResult.read(path, metrics.get("explore", {}), spec)
                if (path / "explore.csv").is_file() else None)
     return RunData(path, spec, info, metrics, plan, track, sim, explore=explore)

@@ -15,10 +15,10 @@ import yaml
 
 from fishexp import plots
 from fishexp.config.overrides import flatten_dotted
-from fishexp.csvio import read_csv
 from fishexp.errors import InputError
 from fishexp.report import html as h
 from fishexp.report.formatting import format_value, metric_rows
+from fishexp.results import EXPLORE_COLUMNS, PLAN_COLUMNS, REPLAN_COLUMNS, TRACK_COLUMNS, read_columns
 from fishexp.rundir import read_json
 
 
@@ -32,6 +32,9 @@ class Comparison:
     metrics: dict[str, list[Any]]
     config: dict[str, list[Any]]
     info: tuple[dict[str, Any], ...]
+    #: Per run, the columns of its :data:`RUN_CSVS` files that it has (read with the runs: a
+    #: damaged file is bad input before the comparison's directory exists).
+    files: tuple[dict[str, dict[str, Any]], ...] = ()
 
     def differences(self, name: str) -> list[float | None]:
         """``value - first value`` for every run after the first (``None`` where not numeric)."""
@@ -42,6 +45,11 @@ class Comparison:
             num = all(isinstance(x, int | float) and not isinstance(x, bool) for x in (first, v))
             out.append(float(v) - float(first) if num else None)
         return out
+
+
+#: The files compare_figure draws from, and the columns each must have.
+RUN_CSVS = {"plan.csv": PLAN_COLUMNS, "track.csv": TRACK_COLUMNS, "explore.csv": EXPLORE_COLUMNS,
+            "replans.csv": REPLAN_COLUMNS}
 
 
 def compare_runs(dirs: list[Path]) -> Comparison:
@@ -68,7 +76,9 @@ def compare_runs(dirs: list[Path]) -> Comparison:
             table.setdefault(key, [None] * len(paths))[i] = value
     keys = sorted(set().union(*configs))
     diff = {k: [c.get(k) for c in configs] for k in keys if len({json.dumps(c.get(k)) for c in configs}) > 1}
-    return Comparison(paths, tuple(names), table, diff, tuple(infos))
+    files = tuple({f: read_columns(p / f, names) for f, names in RUN_CSVS.items() if (p / f).is_file()}
+                  for p in paths)
+    return Comparison(paths, tuple(names), table, diff, tuple(infos), files)
 
 
 def compare_figure(cmp: Comparison) -> Any:
@@ -76,10 +86,8 @@ def compare_figure(cmp: Comparison) -> Any:
     the position error; exploration: the estimated hotspot's distance to the true one, at each
     replan), one colour per run."""
     fig, (ax_path, ax_err) = plots._subplots(2, 1, figsize=(10, 7.5), height_ratios=(1.4, 1))
-    for i, (path, name) in enumerate(zip(cmp.runs, cmp.names, strict=True)):
+    for i, (files, name) in enumerate(zip(cmp.files, cmp.names, strict=True)):
         colour = f"C{i}"
-        files = {f: read_csv(path / f) for f in ("plan.csv", "track.csv", "explore.csv", "replans.csv")
-                 if (path / f).is_file()}
         if "plan.csv" in files:
             plan = files["plan.csv"]
             ax_path.plot(plan["X"], plan["Y"], "--", color=colour, lw=1.0, alpha=0.8, label=f"{name}: plan")

@@ -14,7 +14,14 @@ import numpy as np
 from fishexp import build, plots
 from fishexp.config import ExperimentSpec, load_spec
 from fishexp.csvio import read_csv
-from fishexp.results import estimate_names
+from fishexp.results import (
+    ITERATION_COLUMNS,
+    PLAN_COLUMNS,
+    SOLVER_COLUMNS,
+    TRACK_COLUMNS,
+    estimate_names,
+    read_columns,
+)
 
 
 def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,10 +75,11 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     animate = spec.report.animation if animation is None else animation
     out = run_dir / "figures"
     written: list[Path] = []
-    plan = read_csv(run_dir / "plan.csv") if (run_dir / "plan.csv").exists() else None
-    track = read_csv(run_dir / "track.csv") if (run_dir / "track.csv").exists() else None
+    # (checked columns: a damaged file is bad input naming it, not a TypeError in a figure)
+    plan = read_columns(run_dir / "plan.csv", PLAN_COLUMNS) if (run_dir / "plan.csv").exists() else None
+    track = read_columns(run_dir / "track.csv", TRACK_COLUMNS) if (run_dir / "track.csv").exists() else None
     if (run_dir / "simulation.csv").exists():
-        sim = read_csv(run_dir / "simulation.csv")
+        sim = read_columns(run_dir / "simulation.csv", ("t", "X", "Y", "alpha0", "alpha_a"))
         title = (f"{spec.model.preset}: alpha0 = {np.degrees(sim['alpha0'][0]):.4g} deg, "
                  f"alpha_a = {np.degrees(sim['alpha_a'][0]):.4g} deg")
         written.append(plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))
@@ -92,7 +100,7 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
         written.append(plots.save(plots.rates_figure(plan, names, rates, f"planned rates {label}"),
                                   out / "plan_rates.png"))
         if (run_dir / "plan_iterations.csv").exists():
-            it = read_csv(run_dir / "plan_iterations.csv")
+            it = read_columns(run_dir / "plan_iterations.csv", ITERATION_COLUMNS)
             written.append(plots.save(plots.convergence_figure(it), out / "plan_convergence.png"))
     if track is not None:
         if plan is not None:
@@ -114,7 +122,7 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
                                "applied input changes / delta " + _rate_label(spec.track.inputs)),
             out / "track_rates.png"))
         if (run_dir / "track_solver.csv").exists():
-            solver = read_csv(run_dir / "track_solver.csv")
+            solver = read_columns(run_dir / "track_solver.csv", SOLVER_COLUMNS)
             written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))
         if animate:
             from fishexp.report.animation import write_tracking_animation

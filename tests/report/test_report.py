@@ -131,6 +131,23 @@ def test_plot_redraws_the_report(runs: tuple[Path, Path], tmp_path: Path) -> Non
     check_page(copy)
 
 
+@pytest.mark.parametrize("name", ["track.csv", "plan.csv"])
+def test_plot_and_compare_of_a_run_with_a_damaged_csv_are_bad_input(runs: tuple[Path, Path], tmp_path: Path,
+                                                                     name: str) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(runs[0], copy)
+    lines = (copy / name).read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[1] = "abc"  # X of one row
+    (copy / name).write_text("\n".join([*lines[:3], ",".join(cells), *lines[4:]]) + "\n")
+    for args in (["plot", str(copy)], ["compare", str(runs[0]), str(copy), "--out", str(tmp_path / "c")]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        (line,) = [x for x in result.stderr.splitlines() if x.strip()]
+        assert line == f"error: {copy / name}: cannot be read: column X has a cell that is not a number"
+    assert not (tmp_path / "c").exists()
+
+
 def test_the_sweep_page_marks_the_best_value_each_way_and_every_tie(tmp_path: Path) -> None:
     import re
 
