@@ -108,8 +108,9 @@ def _echo(quiet: bool) -> Callable[[str], None]:
 
 @app.command()
 def validate(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None) -> None:
-    """Check a spec or a sweep file (every case): exit 0, or one line per problem (FILE:LINE:
-    key.path: message) and exit 2.
+    """Check a spec or a sweep file (every case): exit 0, or one line per problem and exit 2.
+
+    A problem reads FILE:LINE: key.path: message; a spec with a field section is checked for explore too.
 
     Writes nothing (``--out`` is accepted for symmetry with the other commands and ignored)."""
     from fishexp import commands
@@ -249,17 +250,25 @@ def plot(run_dir: RunDirArg) -> None:
 def main(args: Sequence[str] | None = None) -> None:
     """The ``fishexp`` command: :data:`app`, with a usage error (an unknown option, a missing
     argument) as one line and exit code 2, as every other invalid input (SPEC §6b), instead of
-    click's multi-line box."""
-    usage_error = _click("exceptions").ClickException
+    click's multi-line box; with ``--debug`` a fishexp error's traceback, and its exit code."""
+    exceptions = _click("exceptions")
     try:
         code = app(args=list(args) if args is not None else None, prog_name="fishexp", standalone_mode=False)
-    except usage_error as exc:
+    except exceptions.ClickException as exc:
         message = exc.format_message()
-        if message:  # (empty: ``fishexp`` alone, which has printed its help)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # `fishexp` alone: its help (rich printed it)
+            if message:
+                typer.echo(message)
+        elif message:
             where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else "fishexp"
             _err(f"error: {where}: {message} (see {where} --help)")
         sys.exit(exc.exit_code)
     except typer.Abort:
         _err("interrupted")
         sys.exit(130)
+    except FishexpError as exc:  # only with --debug (_guard turns them into lines otherwise)
+        import traceback
+
+        traceback.print_exc()
+        sys.exit(exc.exit_code)
     sys.exit(code if isinstance(code, int) else 0)

@@ -226,7 +226,7 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
     return path, rows
 
 
-#: Beyond this many columns a sweep's table is shown one case at a time.
+#: Beyond this many columns ``show --all`` of a sweep shows one case at a time.
 WIDE_TABLE_COLUMNS = 14
 
 
@@ -260,7 +260,7 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
             if sort not in cols:
                 raise InputError(f"--sort {sort}: not a column of {run_dir / 'summary.csv'}")
             order.sort(key=lambda i: (np.isnan(v) if isinstance(v := cols[sort][i], float) else False, v))
-        if len(names) > WIDE_TABLE_COLUMNS:  # (--all: ~40 columns folded to a few letters each)
+        if all_columns and len(names) > WIDE_TABLE_COLUMNS:  # (~40 columns folded to a few letters)
             for i in order:  # one key-value table per case, as `show` of a run
                 table = Table("column", "value", title=f"{run_dir} case {cols['case'][i]}")
                 for n in names:

@@ -11,7 +11,6 @@ import pytest
 from typer.testing import CliRunner
 
 from fishexp.cli import app, main
-from fishexp.errors import InputError
 
 runner = CliRunner()
 
@@ -76,13 +75,16 @@ def test_a_usage_error_is_one_line_and_exit_2(args: list[str], capsys: pytest.Ca
     assert lines[0].startswith("error: fishexp") and lines[0].endswith("--help)")
 
 
-def test_debug_shows_the_traceback(experiments: Path) -> None:
+def test_debug_shows_the_traceback(experiments: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec = str(experiments / "paper.yaml")
-    with pytest.raises(InputError, match=r"plan\.harmonics"):  # raised, not turned into one line
+    with pytest.raises(SystemExit) as stop:  # the traceback, then the error's own exit code
         main(["--debug", "validate", spec, "--set", "plan.harmonics=true"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "InputError: --set: plan.harmonics" in err
     proc = subprocess.run([sys.executable, "-m", "fishexp", "--debug", "validate", spec, "--set",
                            "plan.harmonics=true"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode != 0 and "Traceback" in proc.stderr and "plan.harmonics" in proc.stderr
+    assert proc.returncode == 2 and "Traceback" in proc.stderr and "plan.harmonics" in proc.stderr
     with pytest.raises(SystemExit) as stop:  # without --debug: one line, exit 2
         main(["validate", spec, "--set", "plan.harmonics=true"])
     assert stop.value.code == 2
@@ -108,6 +110,23 @@ def read_csv_column(path: Path, name: str) -> list[str]:
     from fishexp.csvio import read_csv
 
     return list(read_csv(path)[name])
+
+
+def test_fishexp_alone_prints_its_help_with_or_without_rich() -> None:
+    import os
+
+    for env in ({}, {"TYPER_USE_RICH": "0"}):
+        proc = subprocess.run([sys.executable, "-m", "fishexp"], capture_output=True, text=True, timeout=60,
+                              env={**os.environ, **env})
+        assert proc.returncode == 2 and "Usage: fishexp" in proc.stdout + proc.stderr
+        assert "error:" not in proc.stderr, (env, proc.stderr)
+
+
+def test_validate_says_a_sweep_file_lacks_its_base(tmp_path: Path) -> None:
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("name: s\ncommand: run\ngrid: {plan.dt: [0.1]}\n")
+    result = runner.invoke(app, ["validate", str(sweep)])
+    assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:1: base: Field required"
 
 
 def test_validate_ok(experiments: Path) -> None:

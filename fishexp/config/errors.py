@@ -46,7 +46,10 @@ def format_errors(
         msg = err["msg"].removeprefix("Value error, ")
         if isinstance(err.get("input"), Boolean):
             msg += f", got {err['input']!r}"
-        for part in msg.split("\n"):  # (a cross-field validator's problems, one per line)
+        parts = msg.split("\n")
+        if len(parts) > 1 and not all(PATH_TAG.match(p) for p in parts):
+            parts = [" ".join(msg.split())]  # a value's own newlines: one line (raise_all tags each)
+        for part in parts:
             problems.append(_line(err, list(path), node, part, source, lines, overridden, union_message))
     return problems
 

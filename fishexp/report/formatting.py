@@ -21,7 +21,8 @@ HEADLINE: dict[str, tuple[str, ...]] = {
 UNITS: dict[str, str] = {
     "rmse_position": "m", "rmse_position_late": "m", "final_position_error": "m",
     "max_position_error": "m", "rmse_heading": "rad", "settle_time": "s", "steady_speed": "m/s",
-    "turning_radius": "m", "path_length_m": "m", "max_alpha_rate": "rad/s",
+    "turning_radius": "m", "max_alpha_rate": "rad/s", "max_domain_violation": "m",
+    "true_argmax_X": "m", "true_argmax_Y": "m",
 }
 
 

@@ -7,7 +7,6 @@ skips exactly the finished cases and starts the others afresh.
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import Any, Literal
 
 from fishexp import interrupts
 from fishexp.errors import InputError
-from fishexp.rundir import atomic_write_text, read_run_status
+from fishexp.rundir import atomic_write_text, read_json, read_run_status
 from fishexp.sweep.engines import (
     STOP_MARKER,
     dask_client,
@@ -56,9 +55,10 @@ def prepare_out(sweep: Sweep, out: Path) -> None:
 
 
 def _read_json(path: Path) -> dict[str, Any]:
+    """A case's JSON file, ``{}`` when it is missing or damaged (the case then runs again)."""
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+        return read_json(path)
+    except InputError:
         return {}
 
 

@@ -90,18 +90,21 @@ class Sweep:
 
 #: Top-level sections of an experiment spec (a file with these and no ``base`` is not a sweep).
 SPEC_SECTIONS = frozenset(ExperimentSpec.model_fields) - {"name", "seed"}
+#: Keys only a sweep file has.
+SWEEP_KEYS = frozenset({"base", "grid", "zip", "repeats", "command"})
 
 
 def is_sweep_file(data: dict[str, Any]) -> bool:
-    """Whether a YAML mapping is a sweep file (it names a base spec) rather than a spec."""
-    return "base" in data
+    """Whether a YAML mapping is a sweep file rather than a spec: it has a sweep's keys (a
+    ``base`` may be missing: the sweep's validation says so) and no spec section."""
+    return bool(set(data) & SWEEP_KEYS) and not set(data) & SPEC_SECTIONS
 
 
 def load_sweep(path: Path | str) -> Sweep:
     """Read and validate a sweep file and every one of its cases (InputError otherwise)."""
     path = Path(path)
     data, lines = read_yaml(path)
-    if "base" not in data and set(data) & SPEC_SECTIONS:
+    if not is_sweep_file(data) and set(data) & SPEC_SECTIONS:
         raise InputError(f"{path}: an experiment spec, not a sweep file (a sweep names its base spec, "
                          "then grid / zip / repeats: README 'Sweeps')")
     try:

@@ -188,6 +188,11 @@ def test_a_rule_between_two_keys_blames_the_one_set_on_the_command_line(tmp_path
         "--set: track.sample_time: 0.5 does not divide the horizon 1.2")
 
 
+def test_a_value_with_a_newline_is_one_problem(tmp_path: Path) -> None:
+    path = write(tmp_path, 'pdf: {kind: "a\\nb"}\n')
+    assert problems(path) == [f"{path}:1: pdf.kind: pdf kind must be one of gaussian, mixture, uniform, grid"]
+
+
 def test_an_invalid_list_item_is_one_problem(tmp_path: Path) -> None:
     path = write(tmp_path, "name: t\n")
     (only,) = problems(path, ["track.ekf.states=[foo]"])

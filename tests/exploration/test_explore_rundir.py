@@ -201,10 +201,11 @@ def test_the_snapshots_count_the_readings_each_estimate_was_fitted_on(runs: tupl
     fig = snapshots_figure(res.maps, res.readings, res.replans, res.metrics)
     said = [ax.get_title() for ax in fig.axes if ax.get_title().startswith("estimate at")]
     assert said and len(said) <= len(res.replans["t"])
-    for title in said:  # "estimate at t = 30 s (30 readings)": replans.csv's count at that t
+    for title in said:  # "estimate at t = 30 s (30 readings)": those taken before t (readings.csv)
         t, n = float(title.split("t = ")[1].split(" s")[0]), int(title.split("(")[1].split(" ")[0])
-        k = int(np.argmin(np.abs(res.replans["t"] - t)))
-        assert n == int(res.replans["readings"][k]), title
+        taken = read_csv(runs[0] / "readings.csv")["t"]
+        end = t >= res.replans["t"][-1] - 1e-9  # the final estimate has every reading
+        assert n == int(np.sum(taken <= t + 1e-9 if end else taken < t - 1e-9)), title
 
 
 CORRUPTIONS = {

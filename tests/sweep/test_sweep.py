@@ -210,6 +210,7 @@ def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
     assert runner.invoke(app, ["sweep", str(sweep), "--workers", "1", "--out", str(out), "-q"]).exit_code == 0
     shown = runner.invoke(app, ["show", str(out), "--sort", "plan.ergodic_metric"])
     assert shown.exit_code == 0 and "plan.ergodic_weight" in shown.output
+    assert shown.output.count("┏") == 1  # one row per case (grep-able), --all or not aside
     every = runner.invoke(app, ["show", str(out), "--all"], env={"COLUMNS": "100"})
     assert every.exit_code == 0
     # Every column readable in 100 characters: a key-value table per case, names not folded.
