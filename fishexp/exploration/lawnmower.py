@@ -17,9 +17,15 @@ def _long_side_along_x(size: tuple[float, float]) -> tuple[tuple[float, float], 
 
 
 def _rows(size: tuple[float, float], spacing: float) -> tuple[np.ndarray, float, float]:
-    n = max(1, round(size[1] / spacing))
+    # Rows `spacing` apart from spacing / 2, as many as cover the width: the last one moved in to
+    # spacing / 2 from the far wall when the width is not a multiple (two rows 0.8 m apart in a
+    # 2 m tank left its last 0.4 m unswept).
+    n = max(1, math.ceil(size[1] / spacing - 1e-9))
     ys = spacing / 2 + spacing * np.arange(n)
-    ys = ys[ys <= size[1] - 1e-9] if n > 1 else np.array([size[1] / 2])
+    if n == 1:
+        ys = np.array([size[1] / 2])
+    elif ys[-1] > size[1] - 1e-9:  # (on or beyond the wall)
+        ys[-1] = size[1] - spacing / 2
     xm = spacing / 2 + 0.05  # the turn (a half circle of radius spacing / 2) stays inside
     return ys, xm, size[0] - xm
 

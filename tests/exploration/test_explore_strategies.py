@@ -104,3 +104,14 @@ def test_a_reused_static_plan_reports_the_time_it_took_to_compute() -> None:
     cold = first.replans["plan_time_s"][0]
     assert cold > 0.05 and second.replans["plan_time_s"][0] == cold
     assert second.metrics["replan_time_first_s"] >= cold
+
+
+@pytest.mark.parametrize("spacing", [0.4, 0.5, 0.67, 0.8, 0.9, 1.5])
+def test_the_rows_sweep_the_whole_width(spacing: float) -> None:
+    # Every point of the tank's width lies within half a spacing of a row.
+    ys_all, counts = np.unique(np.round(lawnmower_waypoints((6.0, 2.0), spacing)[:, 1], 9),
+                               return_counts=True)
+    rows = ys_all[counts > 20]  # the straight rows (a turn's points each have their own Y)
+    ys = np.linspace(0.0, 2.0, 401)
+    covered = np.min(np.abs(ys[:, None] - rows[None, :]), axis=1) <= spacing / 2 + 1e-9
+    assert covered.all(), (spacing, rows)
