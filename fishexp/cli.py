@@ -247,6 +247,13 @@ def plot(run_dir: RunDirArg) -> None:
 
 
 
+def _command_path(args: Sequence[str] | None) -> str:
+    """``fishexp COMMAND`` of a command line (for a usage error click raised without context)."""
+    names = set(getattr(typer.main.get_command(app), "commands", {}))
+    sub = next((a for a in (sys.argv[1:] if args is None else args) if a in names), None)
+    return f"fishexp {sub}" if sub else "fishexp"
+
+
 def main(args: Sequence[str] | None = None) -> None:
     """The ``fishexp`` command: :data:`app`, with a usage error (an unknown option, a missing
     argument) as one line and exit code 2, as every other invalid input (SPEC §6b), instead of
@@ -260,7 +267,7 @@ def main(args: Sequence[str] | None = None) -> None:
             if message:
                 typer.echo(message)
         elif message:
-            where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else "fishexp"
+            where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else _command_path(args)
             _err(f"error: {where}: {message} (see {where} --help)")
         sys.exit(exc.exit_code)
     except typer.Abort:

@@ -73,6 +73,8 @@ def test_a_usage_error_is_one_line_and_exit_2(args: list[str], capsys: pytest.Ca
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1, lines
     assert lines[0].startswith("error: fishexp") and lines[0].endswith("--help)")
+    command = args[0] if args[0] in ("explore", "validate") else None
+    assert (f"(see fishexp {command} --help)" if command else "(see fishexp --help)") in lines[0]
 
 
 def test_debug_shows_the_traceback(experiments: Path, capsys: pytest.CaptureFixture[str]) -> None:
