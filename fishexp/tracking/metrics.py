@@ -41,18 +41,21 @@ def track_metrics(
     :data:`SETTLE_THRESHOLD_M` until the end (``0.0`` if always below, ``None`` if never).
     ``ergodic_metric`` is computed only when ``basis`` (an ``ErgodicBasis``) is given, with ``phi``
     the PDF coefficients ``phi_k`` it expects; otherwise it is ``None``.
-    Violations and effort are measured on the applied (written) inputs, over every row.
+    Violations are measured on the applied (written) inputs over every row (a bound broken after
+    ``T`` is broken); the effort, as the error metrics and ``ergodic_metric``, over ``[0, T]``.
 
     ``score_until`` (the plan's ``T``, SPEC §5): the error metrics (RMSE, late RMSE over the
-    second half of ``[0, T]``, final and max error, settle time) use the rows with
-    ``t <= score_until`` only; ``None``: every row. ``max_alpha_rate`` (rad/s) is the largest
-    implied ``|d alpha0/dt|, |d alpha_a/dt|`` between consecutive control periods;
+    second half of ``[0, T]``, final and max error, settle time), the control effort and the
+    closed-loop ergodic metric use the rows with ``t <= score_until`` only; ``None``: every row.
+    ``max_alpha_rate`` (rad/s) is the largest implied ``|d alpha0/dt|, |d alpha_a/dt|`` between
+    consecutive control periods;
     ``max_u_box_violation`` (with ``problem.u_box``) the largest excess of ``u(alpha)`` over it.
     With an estimator, ``estimator_time_median_s`` / ``_max_s`` time its update and
     ``step_time_median_s`` the solver call plus the update.
     """
     t = result.t
     e = result.err
+    keep = np.ones(t.size, dtype=bool)
     if score_until is not None:
         keep = t <= score_until + 1e-9 * max(1.0, abs(score_until))
         t, e = t[keep], e[keep]
@@ -71,7 +74,8 @@ def track_metrics(
     Rm = np.asarray(problem.R)
     stage = np.einsum("ij,jk,ik->i", u, Rm, u)
     dt = np.diff(result.t)
-    effort = float(np.sum(stage[:-1] * dt))  # rows are held over [t_i, t_{i+1})
+    n_kept = int(np.count_nonzero(keep))  # the rows of [0, T] (a prefix: t is increasing)
+    effort = float(np.sum(stage[: n_kept - 1] * dt[: n_kept - 1]))  # rows held over [t_i, t_{i+1})
     metrics: dict[str, Any] = {
         "rmse_position": float(np.sqrt(np.mean(pos**2))),
         "rmse_position_late": float(np.sqrt(np.mean(pos[late] ** 2))),
@@ -100,5 +104,6 @@ def track_metrics(
     if basis is not None:
         if phi is None:
             raise ValueError("track_metrics: the ergodic metric needs phi (the PDF coefficients)")
-        metrics["ergodic_metric"] = float(basis.metric(result.x[:, 3], result.x[:, 4], phi, dt[0]))
+        x = result.x[:n_kept]
+        metrics["ergodic_metric"] = float(basis.metric(x[:, 3], x[:, 4], phi, dt[0]))
     return metrics

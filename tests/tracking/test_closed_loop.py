@@ -304,6 +304,28 @@ def test_columns_and_metrics_are_consistent():
     assert track_metrics(case.problem, res, Basis(), phi=object())["ergodic_metric"] == 0.125
 
 
+def test_effort_and_ergodic_metric_are_scored_over_the_plan_horizon():
+    # A closed loop run past the plan's T (8 s of 12): effort and E over [0, T], as the errors.
+    case = physical(duration=12.0)
+    res = case.run()
+    T = 8.0
+    seen: list[int] = []
+
+    class Basis:
+        def metric(self, X, Y, phi, dt):
+            seen.append(len(X))
+            return 0.0
+
+    m = track_metrics(case.problem, res, Basis(), phi=object(), score_until=T)
+    rows = int(np.count_nonzero(res.t <= T + 1e-9))
+    assert seen == [rows] and res.t[rows - 1] == pytest.approx(T)
+    u = np.stack([res.u1, res.u2], axis=1)
+    stage = np.einsum("ij,jk,ik->i", u, np.asarray(case.problem.R), u)
+    assert m["control_effort"] == pytest.approx(float(np.sum(stage[: rows - 1] * np.diff(res.t)[: rows - 1])),
+                                                rel=1e-12)
+    assert m["control_effort"] < track_metrics(case.problem, res)["control_effort"]
+
+
 def test_jit_cache_loads_existing_library_without_compiling(tmp_path: Path):
     key = hash_key("x", 1)
     assert key == hash_key("x", 1) and key != hash_key("x", 2)
