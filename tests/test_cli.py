@@ -25,6 +25,7 @@ BAD_SPECS = {
     "side": "domain: {size: [-1, 2]}\n",
     "unknown": "plan: {bogus: 1}\n",
     "workers": "plan:\n  workers: 0\n",
+    "duration": "track:\n  duration: 0.002\n",  # below one plant step (was an IndexError, exit 1)
     "syntax": "plan: [1\n",
     "empty": "",
     "tag": "a: !!python/object/apply:os.system [ls]\n",

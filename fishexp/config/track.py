@@ -176,4 +176,9 @@ class TrackSpec(Spec):
         if self.sim_dt is not None and (self.sim_dt > self.sample_time
                                         or not divides(self.sim_dt, self.sample_time)):
             raise at_path("sim_dt", f"{self.sim_dt} does not divide sample_time {self.sample_time}")
+        sim_dt = self.sim_dt or self.sample_time / 20
+        if self.duration is not None and not divides(sim_dt, self.duration):
+            # (the closed loop would silently run a rounded duration, or no step at all)
+            raise at_path("duration", f"{self.duration} is not a multiple of the plant step "
+                          f"track.sim_dt = {sim_dt:g}")
         return self
