@@ -134,6 +134,8 @@ class NlpBackend(Backend):
         lam_out = {"lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         status = str(st.get("return_status", st.get("unified_return_status", "")))
         ok = bool(st.get("success", False))
+        if status.lstrip("-").isdigit():  # fatrop's integer code: a word, as IPOPT's statuses
+            status = f"fatrop_{'Success' if ok else 'Failed'}_{status}"
         return w, lam_out, ok, status, int(st.get("iter_count", -1)), float(sol["f"])
 
 

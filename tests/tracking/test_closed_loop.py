@@ -252,9 +252,12 @@ def test_three_solvers_agree():
     rmse = {}
     for solver in ("ipopt", "fatrop", "rti"):
         case = physical(solver=solver, duration=30.0)
-        m = case.metrics(case.run())
+        res = case.run()
+        m = case.metrics(res)
         assert m["solver_failures"] == 0, solver
         rmse[solver] = m["rmse_position"]
+        status = res.solver_log[0]["status"]  # a word, not a bare code
+        assert not status.lstrip("-").isdigit() and status, (solver, status)
     assert rmse["fatrop"] == pytest.approx(rmse["ipopt"], rel=0.02)
     assert rmse["rti"] == pytest.approx(rmse["ipopt"], rel=0.10)
 
