@@ -120,10 +120,29 @@ def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
     return _as_input_error(source, make)
 
 
+def _plan_outside_tracker_box(spec: ExperimentSpec, plan: PlanResult) -> str:
+    """Where a ``u`` tracker's eq. 45 box excludes the plan's inputs (``""``: nowhere); an alpha
+    plan ignores that box unless ``u_box_in_alpha`` (an alpha tracker's box is the plan's own)."""
+    if spec.track.inputs != "u":
+        return ""
+    c, parts = spec.constraints, []
+    for name, (lo, hi) in (("u1", c.u1), ("u2", c.u2)):
+        v = np.asarray(plan.data[name], dtype=float)
+        tol = 1e-6 * max(hi - lo, 1e-12)
+        if v.min() < lo - tol or v.max() > hi + tol:
+            parts.append(f"{name} in [{v.min():.4g}, {v.max():.4g}] against [{lo:g}, {hi:g}]")
+    return "; ".join(parts)
+
+
 def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
     from fishexp import tracking as tr
 
     reference = build.reference_from_plan(spec, plan.data)
+    if hooks.warn is not None:
+        outside = _plan_outside_tracker_box(spec, plan)
+        if outside:
+            hooks.warn(f"the plan's inputs leave the tracker's box ({outside}): it cannot follow the plan "
+                       "there (plan with constraints.u_box_in_alpha, or track with inputs alpha)")
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,

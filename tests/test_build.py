@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -57,3 +58,18 @@ def test_track_options_and_scenario_take_the_spec_settings() -> None:
     assert (opts.solver, opts.rti_iterations, opts.rti_regularization) == ("rti", 3, 0.2)
     assert sc.noise_std[3] == 0.01 and sc.current == (0.01, 0.0)
     assert t.substeps >= 2  # null: the fewest stable sub-steps
+
+
+def test_a_u_tracker_is_warned_of_a_plan_outside_its_box(experiments: Path) -> None:
+    from fishexp.config import load_spec
+    from fishexp.pipeline import _plan_outside_tracker_box
+    from fishexp.results import PlanResult
+
+    spec = load_spec(experiments / "physical.yaml", ["track.inputs=u"])
+    inside = {"u1": np.array([0.1, 0.5]), "u2": np.array([-0.0005, 0.0005])}
+    outside = {"u1": np.array([0.36, 0.79]), "u2": np.array([-0.067, 0.04])}
+    assert _plan_outside_tracker_box(spec, PlanResult(inside, {}, {})) == ""
+    said = _plan_outside_tracker_box(spec, PlanResult(outside, {}, {}))
+    assert "u1 in [0.36, 0.79] against [0.0013, 0.7038]" in said and "u2 in [-0.067, 0.04]" in said
+    alpha = load_spec(experiments / "physical.yaml")  # an alpha tracker: the plan's own box
+    assert _plan_outside_tracker_box(alpha, PlanResult(outside, {}, {})) == ""
