@@ -17,15 +17,16 @@ def _long_side_along_x(size: tuple[float, float]) -> tuple[tuple[float, float], 
 
 
 def _rows(size: tuple[float, float], spacing: float) -> tuple[np.ndarray, float, float]:
-    # Rows `spacing` apart from spacing / 2, as many as cover the width: the last one moved in to
-    # spacing / 2 from the far wall when the width is not a multiple (two rows 0.8 m apart in a
-    # 2 m tank left its last 0.4 m unswept).
+    # Rows `spacing` apart from spacing / 2, as many as cover the width; when the last would lie on
+    # or beyond the far wall (the width not a multiple), the rows are spread evenly between
+    # spacing / 2 from either wall, no farther apart than `spacing` (two rows 0.8 m apart in a
+    # 2 m tank left its last 0.4 m unswept; moving only the last row made turns the fish cannot).
     n = max(1, math.ceil(size[1] / spacing - 1e-9))
     ys = spacing / 2 + spacing * np.arange(n)
     if n == 1:
         ys = np.array([size[1] / 2])
-    elif ys[-1] > size[1] - 1e-9:  # (on or beyond the wall)
-        ys[-1] = size[1] - spacing / 2
+    elif ys[-1] > size[1] - 1e-9:
+        ys = np.linspace(spacing / 2, size[1] - spacing / 2, n)
     xm = spacing / 2 + 0.05  # the turn (a half circle of radius spacing / 2) stays inside
     return ys, xm, size[0] - xm
 
@@ -53,7 +54,7 @@ def lawnmower_waypoints(size: tuple[float, float], spacing: float, step: float =
 def pattern_length(size: tuple[float, float], spacing: float) -> float:
     """Length of one pass of the pattern (rows and turns)."""
     ys, x0, x1 = _rows(_long_side_along_x(size)[0], spacing)
-    return len(ys) * (x1 - x0) + (len(ys) - 1) * math.pi * spacing / 2
+    return len(ys) * (x1 - x0) + float(np.sum(np.diff(ys))) * math.pi / 2  # half circles between rows
 
 
 def pass_time(size: tuple[float, float], spacing: float, speed: float,

@@ -106,7 +106,7 @@ def test_a_reused_static_plan_reports_the_time_it_took_to_compute() -> None:
     assert second.metrics["replan_time_first_s"] >= cold
 
 
-@pytest.mark.parametrize("spacing", [0.4, 0.5, 0.67, 0.8, 0.9, 1.5])
+@pytest.mark.parametrize("spacing", [0.399, 0.4, 0.5, 0.66, 0.67, 0.8, 0.9, 1.5])
 def test_the_rows_sweep_the_whole_width(spacing: float) -> None:
     # Every point of the tank's width lies within half a spacing of a row.
     ys_all, counts = np.unique(np.round(lawnmower_waypoints((6.0, 2.0), spacing)[:, 1], 9),
@@ -115,3 +115,6 @@ def test_the_rows_sweep_the_whole_width(spacing: float) -> None:
     ys = np.linspace(0.0, 2.0, 401)
     covered = np.min(np.abs(ys[:, None] - rows[None, :]), axis=1) <= spacing / 2 + 1e-9
     assert covered.all(), (spacing, rows)
+    # ... and no two rows closer than the fish can turn between (a half circle of radius gap / 2;
+    # the corrected fish turns on 0.125 m at 30 deg of bias, NOTES).
+    assert len(rows) == 1 or np.min(np.diff(rows)) / 2 >= 0.125, rows
