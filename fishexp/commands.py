@@ -185,9 +185,9 @@ def validate(path: Path, overrides: list[str]) -> str:
         sw = load_sweep(path)
         return (f"{path}: ok (sweep {sw.spec.name}: {len(sw.cases)} cases of fishexp {sw.spec.command} on "
                 f"{sw.base_path.name})")
-    s = load_spec(path, overrides)
-    if s.field is not None:  # an exploration's spec: what fishexp explore would refuse, too
-        s = load_spec(path, overrides, command="explore")
+    # An exploration's spec (a field section): what fishexp explore would refuse, too.
+    exploring = "field" in data or any(o.split("=", 1)[0].split(".")[0] == "field" for o in overrides)
+    s = load_spec(path, overrides, command="explore" if exploring else None)
     return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
             f"track {s.track.solver}/{s.track.inputs})")
 

@@ -51,6 +51,9 @@ EXPLORE_COLUMNS: tuple[str, ...] = (
     "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2", "X_ref", "Y_ref", "plan_id",
 )
 READING_COLUMNS: tuple[str, ...] = ("t", "X", "Y", "value")
+SIMULATION_COLUMNS: tuple[str, ...] = (
+    "t", "X", "Y", "psi", "vx", "vy", "omega", "alpha0", "alpha_a", "u1", "u2",
+)
 REPLAN_COLUMNS: tuple[str, ...] = (
     "plan_id", "t", "estimate_time_s", "target_time_s", "plan_time_s", "objective", "ergodic_metric",
     "readings", "argmax_X", "argmax_Y", "map_rmse", "hotspot_error_m",
@@ -389,7 +392,7 @@ def read_run(path: Path | str) -> RunData:
     track = (TrackResult.read(path, metrics.get("track", {}), plan, spec)
              if (path / "track.csv").is_file() else None)
     sim_path = path / "simulation.csv"
-    sim = read_columns(sim_path, ("t", "X", "Y")) if sim_path.is_file() else None
+    sim = read_columns(sim_path, SIMULATION_COLUMNS) if sim_path.is_file() else None
     explore = (ExploreResult.read(path, metrics.get("explore", {}), spec)
                if (path / "explore.csv").is_file() else None)
     return RunData(path, spec, info, metrics, plan, track, sim, explore=explore)

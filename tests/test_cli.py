@@ -132,6 +132,23 @@ def test_validate_says_a_sweep_file_lacks_its_base(tmp_path: Path) -> None:
     assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:1: base: Field required"
 
 
+def test_validate_and_explore_report_every_problem_of_an_exploration_at_once(experiments: Path) -> None:
+    sets = ["--set", "plan.method=direct", "--set", "plan.initial_state.X=9"]
+    for command in ("validate", "explore"):
+        result = runner.invoke(app, [command, str(experiments / "explore.yaml"), *sets])
+        keys = [line.split(": ")[2] for line in result.stderr.splitlines() if line.strip()]
+        assert result.exit_code == 2 and keys == ["plan.initial_state.X", "plan.method"], result.stderr
+    bare = runner.invoke(app, ["explore", str(experiments / "physical.yaml"), "--set", "plan.method=direct"])
+    assert "field: fishexp explore needs a field section" in bare.stderr  # the first thing to say
+
+
+def test_a_sweep_file_with_a_stray_section_is_a_sweep(tmp_path: Path) -> None:
+    sweep = tmp_path / "s.yaml"
+    sweep.write_text("name: s\nbase: smoke.yaml\nplan: {dt: 0.1}\ngrid: {seed: [0]}\n")
+    result = runner.invoke(app, ["validate", str(sweep)])
+    assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:3: plan: unknown key"
+
+
 def test_validate_ok(experiments: Path) -> None:
     result = runner.invoke(app, ["validate", str(experiments / "paper.yaml")])
     assert result.exit_code == 0 and "ok" in result.output

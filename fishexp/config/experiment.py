@@ -123,6 +123,9 @@ class ExperimentSpec(Spec):
         """What ``fishexp explore`` cannot use and the other commands can (SPEC §10: the
         exploration sections are optional for them, and a field section alone changes nothing)."""
         found = []
+        if self.field is None:
+            found.append(at_path("field", "fishexp explore needs a field section (the unknown field, "
+                                 "SPEC §10)"))
         if self.plan.method != "pto":
             found.append(at_path("plan.method", "the exploration re-plans with pto (warm-started), "
                                  f"not {self.plan.method}"))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,7 @@ class Comparison:
     info: tuple[dict[str, Any], ...]
     #: Per run, the columns of its :data:`RUN_CSVS` files that it has (read with the runs: a
     #: damaged file is bad input before the comparison's directory exists).
-    files: tuple[dict[str, dict[str, Any]], ...] = ()
+    files: tuple[dict[str, dict[str, Any]], ...] = field(default=(), compare=False, repr=False)
 
     def differences(self, name: str) -> list[float | None]:
         """``value - first value`` for every run after the first (``None`` where not numeric)."""

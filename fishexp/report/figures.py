@@ -17,6 +17,7 @@ from fishexp.csvio import read_csv
 from fishexp.results import (
     ITERATION_COLUMNS,
     PLAN_COLUMNS,
+    SIMULATION_COLUMNS,
     SOLVER_COLUMNS,
     TRACK_COLUMNS,
     estimate_names,
@@ -79,7 +80,7 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     plan = read_columns(run_dir / "plan.csv", PLAN_COLUMNS) if (run_dir / "plan.csv").exists() else None
     track = read_columns(run_dir / "track.csv", TRACK_COLUMNS) if (run_dir / "track.csv").exists() else None
     if (run_dir / "simulation.csv").exists():
-        sim = read_columns(run_dir / "simulation.csv", ("t", "X", "Y", "alpha0", "alpha_a"))
+        sim = read_columns(run_dir / "simulation.csv", SIMULATION_COLUMNS)
         title = (f"{spec.model.preset}: alpha0 = {np.degrees(sim['alpha0'][0]):.4g} deg, "
                  f"alpha_a = {np.degrees(sim['alpha_a'][0]):.4g} deg")
         written.append(plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))

@@ -95,9 +95,11 @@ SWEEP_KEYS = frozenset({"base", "grid", "zip", "repeats", "command"})
 
 
 def is_sweep_file(data: dict[str, Any]) -> bool:
-    """Whether a YAML mapping is a sweep file rather than a spec: it has a sweep's keys (a
-    ``base`` may be missing: the sweep's validation says so) and no spec section."""
-    return bool(set(data) & SWEEP_KEYS) and not set(data) & SPEC_SECTIONS
+    """Whether a YAML mapping is a sweep file rather than a spec: it names a base spec, or has a
+    sweep's keys and no spec section (a missing ``base`` or a stray section: the sweep's
+    validation says so)."""
+    keys = set(data)
+    return "base" in keys or (bool(keys & SWEEP_KEYS) and not keys & SPEC_SECTIONS)
 
 
 def load_sweep(path: Path | str) -> Sweep:

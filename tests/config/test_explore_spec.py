@@ -116,3 +116,9 @@ def test_a_field_grid_is_read_relative_to_the_spec(tmp_path: Path) -> None:
     np.save(tmp_path / "map.npy", np.arange(12.0).reshape(3, 4))
     s = load_spec(spec_file(tmp_path, base="name: x\nfield:\n  kind: grid\n  file: map.npy\n"))
     assert s.field is not None and Path(s.field.file or "").is_absolute()
+
+
+def test_a_field_section_leaves_the_tracking_duration_to_the_plan(experiments: Path) -> None:
+    # explore.duration replaces track.duration for fishexp explore only (SPEC §10).
+    spec = load_spec(experiments / "explore.yaml")
+    assert spec.track.duration == spec.plan.horizon != spec.explore.duration
