@@ -140,9 +140,9 @@ def _run_into(sweep: Sweep, out: Path, engine: Engine, workers: int | None, clie
     pending: list[Case] = []
     for case in sweep.cases:
         case_dir = out / "cases" / case.key
-        if read_run_status(case_dir) == "ok":
+        if read_run_status(case_dir) == "ok" and _read_json(case_dir / "metrics.json"):
             book.skip(case)
-            continue
+            continue  # (a finished case whose metrics.json is damaged runs again, below)
         if case_dir.exists():  # interrupted or failed earlier: start the case afresh
             shutil.rmtree(case_dir)
         pending.append(case)

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -248,3 +249,19 @@ def test_validate_checks_a_sweep_file_and_a_spec_is_not_a_sweep(experiments: Pat
     assert wrong.exit_code == 2
     (line,) = [x for x in wrong.stderr.splitlines() if x.strip()]
     assert "an experiment spec, not a sweep file" in line
+
+
+def test_a_finished_case_with_a_damaged_metrics_file_runs_again_on_resume(tmp_path: Path) -> None:
+    sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n")
+    sweep.write_text(sweep.read_text().replace("command: run", "command: plan"))
+    out = tmp_path / "out"
+    args = ["sweep", str(sweep), "--workers", "1", "--out", str(out), "-q"]
+    assert runner.invoke(app, args).exit_code == 0
+    damaged, kept = sorted((out / "cases").iterdir())
+    (damaged / "metrics.json").write_text("[1, 2")
+    untouched = (kept / "run.json").stat().st_mtime_ns
+    assert runner.invoke(app, args).exit_code == 0
+    assert json.loads((damaged / "metrics.json").read_text())["plan"]["ergodic_metric"] > 0
+    assert (kept / "run.json").stat().st_mtime_ns == untouched
+    summary = read_csv(out / "summary.csv")
+    assert list(summary["status"]) == ["ok", "ok"] and not np.isnan(summary["plan.ergodic_metric"]).any()
