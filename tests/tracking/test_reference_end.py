@@ -69,7 +69,14 @@ def test_metrics_score_over_the_plans_horizon():
     assert m_half["rmse_position"] == pytest.approx(math.sqrt(np.mean(pos[keep] ** 2)), rel=1e-12)
     assert m_half["final_position_error"] == pytest.approx(pos[keep][-1], rel=1e-12)
     assert m_all["rmse_position"] == pytest.approx(math.sqrt(np.mean(pos**2)), rel=1e-12)
-    assert m_half["control_effort"] == m_all["control_effort"]  # effort: every applied input
+    # The effort too is scored over [0, T] (SPEC §5), the violations over every row.
+    n = int(np.count_nonzero(keep))
+    u = np.stack([res.u1, res.u2], axis=1)
+    stage = np.einsum("ij,jk,ik->i", u, np.asarray(case.problem.R), u)
+    assert m_half["control_effort"] == pytest.approx(float(np.sum(stage[: n - 1] * np.diff(res.t)[: n - 1])),
+                                                     rel=1e-12)
+    assert m_half["control_effort"] < m_all["control_effort"]
+    assert m_half["max_input_violation"] == m_all["max_input_violation"]
     k = case.steps_per_sample
     a = np.stack([res.alpha0[:-1:k], res.alpha_a[:-1:k]], 1)
     assert m_all["max_alpha_rate"] == pytest.approx(np.abs(np.diff(a, axis=0)).max() / 0.1)
