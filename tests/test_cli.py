@@ -125,11 +125,15 @@ def test_fishexp_alone_prints_its_help_with_or_without_rich() -> None:
         assert "error:" not in proc.stderr, (env, proc.stderr)
 
 
-def test_validate_says_a_sweep_file_lacks_its_base(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("text", "problem"), [
+    ("name: s\ncommand: run\ngrid: {plan.dt: [0.1]}\n", "1: base: Field required"),  # no base
+    ("name: s\nbase: smoke.yaml\nplan: {dt: 0.1}\ngrid: {seed: [0]}\n", "3: plan: unknown key"),  # stray
+], ids=["no-base", "stray-section"])
+def test_validate_reads_a_broken_sweep_file_as_a_sweep(tmp_path: Path, text: str, problem: str) -> None:
     sweep = tmp_path / "s.yaml"
-    sweep.write_text("name: s\ncommand: run\ngrid: {plan.dt: [0.1]}\n")
+    sweep.write_text(text)
     result = runner.invoke(app, ["validate", str(sweep)])
-    assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:1: base: Field required"
+    assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:{problem}"
 
 
 def test_validate_and_explore_report_every_problem_of_an_exploration_at_once(experiments: Path) -> None:
@@ -140,13 +144,6 @@ def test_validate_and_explore_report_every_problem_of_an_exploration_at_once(exp
         assert result.exit_code == 2 and keys == ["plan.initial_state.X", "plan.method"], result.stderr
     bare = runner.invoke(app, ["explore", str(experiments / "physical.yaml"), "--set", "plan.method=direct"])
     assert "field: fishexp explore needs a field section" in bare.stderr  # the first thing to say
-
-
-def test_a_sweep_file_with_a_stray_section_is_a_sweep(tmp_path: Path) -> None:
-    sweep = tmp_path / "s.yaml"
-    sweep.write_text("name: s\nbase: smoke.yaml\nplan: {dt: 0.1}\ngrid: {seed: [0]}\n")
-    result = runner.invoke(app, ["validate", str(sweep)])
-    assert result.exit_code == 2 and result.stderr.strip() == f"error: {sweep}:3: plan: unknown key"
 
 
 def test_validate_ok(experiments: Path) -> None:

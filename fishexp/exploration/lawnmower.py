@@ -61,8 +61,10 @@ def pass_time(size: tuple[float, float], spacing: float, speed: float,
               start: tuple[float, float] | None = None) -> float:
     """Seconds to swim one pass at ``speed``, with the way from ``start`` to the first row."""
     transit = 0.0
-    if start is not None:
-        first = lawnmower_waypoints(size, spacing)[0]
+    if start is not None:  # to the first row's start (the pattern's first point)
+        frame, swapped = _long_side_along_x(size)
+        ys, x0, _ = _rows(frame, spacing)
+        first = (ys[0], x0) if swapped else (x0, ys[0])
         transit = math.hypot(first[0] - start[0], first[1] - start[1])
     return (transit + pattern_length(size, spacing)) / speed
 

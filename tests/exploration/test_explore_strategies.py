@@ -65,6 +65,10 @@ def test_the_rows_run_along_the_long_side_of_the_tank() -> None:
     assert np.allclose(tall, wide[:, ::-1])  # the same pattern, turned with the tank
     assert np.ptp(tall[:, 1]) > 5.0 and np.ptp(tall[:, 0]) < 2.0
     assert pattern_length((2.0, 6.0), 0.5) == pattern_length((6.0, 2.0), 0.5)
+    for size in ((6.0, 2.0), (2.0, 6.0)):  # the way in: to the pattern's first point
+        first = lawnmower_waypoints(size, 0.8)[0]
+        assert pass_time(size, 0.8, 0.05, (0.3, 0.2)) == pytest.approx(
+            (math.hypot(first[0] - 0.3, first[1] - 0.2) + pattern_length(size, 0.8)) / 0.05, rel=1e-12)
     assert default_row_spacing((2.0, 6.0), 300.0, 0.0565, 0.2) == default_row_spacing((6.0, 2.0), 300.0,
                                                                                         0.0565, 0.2)
 
