@@ -134,7 +134,7 @@ def track(spec_path: Path, overrides: list[str], out: Path | None, argv: list[st
         return run(spec_path, overrides, out, argv, echo, quiet, command="track")
     spec = load_spec(spec_path, overrides)
     with progress_bar("NMPC", quiet) as update:
-        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"))
+        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"), note=echo)
         path, result = pipeline.track_run(spec, plan_dir, out, argv, hooks, str(spec_path))
     echo(_summary(None, result.metrics))
     return path
@@ -145,7 +145,8 @@ def run(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str]
     """``fishexp run``: plan, then track the plan, in one run directory."""
     spec = load_spec(spec_path, overrides)
     with progress_bar("NMPC", quiet) as update:
-        hooks = Hooks(iteration=_iteration_echo(echo), progress=update, warn=lambda m: echo(f"warning: {m}"))
+        hooks = Hooks(iteration=_iteration_echo(echo), progress=update,
+                      warn=lambda m: echo(f"warning: {m}"), note=echo)
         path, plan_r, track_r = pipeline.full_run(spec, out, argv, hooks, str(spec_path), command)
     echo(_summary(plan_r.metrics, track_r.metrics))
     return path

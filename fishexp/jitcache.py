@@ -35,6 +35,11 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "fishexp"
 
 
+def is_cached(cache_dir: Path, key: str, name: str) -> bool:
+    """Whether :func:`compiled_library` would load ``name.so`` for ``key`` without compiling."""
+    return (Path(cache_dir) / key / f"{name}.so").exists()
+
+
 def compiled_library(
     cache_dir: Path, key: str, name: str, generate: Callable[[Path], None]
 ) -> tuple[Path, float]:

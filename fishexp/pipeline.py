@@ -49,12 +49,14 @@ class Hooks:
 
     ``iteration``: each planner iteration's record; ``progress``: ``(done, total)`` control
     steps of the closed loop (for an exploration: simulated seconds); ``warn``: a one-line warning
-    (e.g. a plan that did not converge).
+    (e.g. a plan that did not converge); ``note``: a one-line notice of a long silent step
+    (compiling generated code).
     """
 
     iteration: Callable[[dict[str, float]], None] | None = None
     progress: Callable[[int, int], None] | None = None
     warn: Callable[[str], None] | None = None
+    note: Callable[[str], None] | None = None
 
 
 NO_HOOKS = Hooks()
@@ -143,6 +145,11 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
         if outside:
             hooks.warn(f"the plan's inputs leave the tracker's box ({outside}): it cannot follow the plan "
                        "there (plan with constraints.u_box_in_alpha, or track with inputs alpha)")
+    if hooks.note is not None:
+        cache = tr.needs_compile(tracking.problem, tracking.options)
+        if cache is not None:  # a minute or more without output otherwise
+            hooks.note(f"compiling the NMPC's C code (track.jit: the first run of this configuration; "
+                       f"cached in {cache} for the next runs)")
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,

@@ -73,3 +73,24 @@ def test_a_u_tracker_is_warned_of_a_plan_outside_its_box(experiments: Path) -> N
     assert "u1 in [0.36, 0.79] against [0.0013, 0.7038]" in said and "u2 in [-0.067, 0.04]" in said
     alpha = load_spec(experiments / "physical.yaml")  # an alpha tracker: the plan's own box
     assert _plan_outside_tracker_box(alpha, PlanResult(outside, {}, {})) == ""
+
+
+def test_the_user_is_told_before_the_nmpc_compiles(experiments: Path, monkeypatch, tmp_path: Path) -> None:
+    """``track.jit`` compiles for about a minute on a configuration's first run: a notice first."""
+    from fishexp import pipeline, tracking
+    from fishexp.config import load_spec
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    spec = load_spec(experiments / "smoke.yaml")
+    plan = pipeline.plan_result(spec)
+    monkeypatch.setattr(tracking, "needs_compile", lambda problem, options: tmp_path)
+    monkeypatch.setattr(tracking, "simulate_closed_loop", stop)
+    notes: list[str] = []
+    with pytest.raises(Stop):
+        pipeline.track_result(spec, plan, pipeline.Hooks(note=notes.append))
+    assert len(notes) == 1 and "compiling the NMPC" in notes[0] and str(tmp_path) in notes[0]

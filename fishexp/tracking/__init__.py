@@ -5,6 +5,7 @@ and the closed loop against the plant in a :class:`Scenario`."""
 
 from __future__ import annotations
 
+from fishexp.tracking.backends import needs_compile
 from fishexp.tracking.closed_loop import ClosedLoop, ClosedLoopSolution, TrackingError, simulate_closed_loop
 from fishexp.tracking.controller import NMPC, StepResult
 from fishexp.tracking.estimation import EKF, EkfOptions
@@ -30,6 +31,7 @@ __all__ = [
     "Scenario",
     "StepResult",
     "TrackingError",
+    "needs_compile",
     "simulate_closed_loop",
     "track_metrics",
 ]

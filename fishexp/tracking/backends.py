@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp.jitcache import compiled_library, default_cache_dir, hash_key
+from fishexp.jitcache import compiled_library, default_cache_dir, hash_key, is_cached
 from fishexp.tracking.options import NmpcOptions
 from fishexp.tracking.problem import ControlProblem
 from fishexp.tracking.transcription import NP, NZ, Transcription
@@ -46,6 +46,16 @@ def jit_key(problem: ControlProblem, options: NmpcOptions) -> str:
     import casadi as ca
 
     return hash_key(FORMULATION_VERSION, problem, options.codegen_key(), ca.CasadiMeta.version())
+
+
+def needs_compile(problem: ControlProblem, options: NmpcOptions) -> Path | None:
+    """The cache directory when building this solver will compile C code first (``jit`` and not
+    cached, nor built earlier in this process); ``None`` otherwise."""
+    if not options.jit or (problem, options, str(_cache_root(options))) in _SOLVER_CACHE:
+        return None
+    name = "rti_qp" if options.solver == "rti" else "nmpc_nlp"
+    root = _cache_root(options)
+    return None if is_cached(root, jit_key(problem, options), name) else root
 
 
 SolveOut = tuple[np.ndarray, dict[str, np.ndarray], bool, str, int, float]

@@ -414,6 +414,21 @@ def test_jit_key_follows_what_the_generated_code_depends_on():
     assert jit_key(rti.problem, replace(rti.options, solver="fatrop")) != key
 
 
+@pytest.mark.parametrize(("solver", "library"), [("rti", "rti_qp"), ("ipopt", "nmpc_nlp")])
+def test_a_jit_solver_says_it_will_compile_until_its_library_is_cached(solver, library, tmp_path: Path):
+    """The CLI prints a notice before a silent, minute-long compile (``pipeline.Hooks.note``)."""
+    from fishexp.tracking import needs_compile
+    from fishexp.tracking.backends import jit_key
+
+    case = physical(solver=solver)
+    assert needs_compile(case.problem, case.options) is None  # no jit: nothing to compile
+    jit = case.with_(jit=True, cache_dir=tmp_path)
+    assert needs_compile(jit.problem, jit.options) == tmp_path
+    (tmp_path / jit_key(jit.problem, jit.options)).mkdir()
+    (tmp_path / jit_key(jit.problem, jit.options) / f"{library}.so").write_bytes(b"")
+    assert needs_compile(jit.problem, jit.options) is None
+
+
 @pytest.mark.parametrize("rho", [0.0, 0.01])
 def test_gauss_newton_iterations_converge_to_the_ipopt_solution(rho):
     """Iterated (and Levenberg-Marquardt damped) Gauss-Newton QPs have the NLP's KKT point as
