@@ -173,12 +173,6 @@ class TrackSpec(Spec):
             if not divides(self.sample_time, self.control_horizon):
                 raise at_path("control_horizon", f"sample_time {self.sample_time} does not divide "
                           f"{self.control_horizon}")
-            if self.solver == "rti" and self.control_horizon < self.horizon - 1e-9:
-                # Measured: hpipm's interior point fails on the zero-width hold rows at most steps
-                # (hpipm_Max_Iterations / Min_Step; smoke.yaml Tc = 0.2 of 0.5 s: 12 of 20 steps).
-                raise at_path("control_horizon", f"{self.control_horizon} < horizon {self.horizon}: the "
-                              "rti solver (hpipm) cannot hold the inputs past the control horizon; use "
-                              "control_horizon = horizon, or solver ipopt or fatrop")
         if self.sim_dt is not None and (self.sim_dt > self.sample_time
                                         or not divides(self.sim_dt, self.sample_time)):
             raise at_path("sim_dt", f"{self.sim_dt} does not divide sample_time {self.sample_time}")

@@ -165,6 +165,26 @@ def _gen_deps(solver: Any, path: Path) -> None:
     cg.generate(str(path.parent) + os.sep)
 
 
+#: Half-width of the control-horizon hold rows ``p_k - p_{k-1}`` (``k >= Nc``) in hpipm's QP, as a
+#: fraction of the rate box times ``delta``: hpipm's interior point failed on the zero-width rows
+#: (physical fish, Tc = Tp / 2: 15 failed steps of 40, RMSE 9.6 cm against ipopt's 3.6 cm); with
+#: 1e-8 or 1e-6, none failed and RMSE 3.5 cm. The held inputs then move by at most ~3e-6 rad per
+#: predicted step (only the predictions; the applied input is p_0, inside the control horizon).
+HOLD_WIDTH = 1e-6
+
+
+def hold_rows_widened(tr: Transcription) -> tuple[np.ndarray, np.ndarray]:
+    """``tr``'s constraint bounds with the hold rows past the control horizon widened by
+    :data:`HOLD_WIDTH` (the other rows unchanged)."""
+    problem, lay = tr.problem, tr.layout
+    lbg, ubg = tr.lbg.copy(), tr.ubg.copy()
+    half = HOLD_WIDTH * (problem.box.rate_hi - problem.box.rate_lo) * problem.sample_time
+    for k in range(problem.control_horizon_steps, problem.horizon_steps):
+        s = k * lay.g_stage + NZ
+        lbg[s : s + NP], ubg[s : s + NP] = -half, half
+    return lbg, ubg
+
+
 class RtiBackend(Backend):
     """Real-time iteration: one Gauss-Newton QP per call, solved by hpipm.
 
@@ -183,6 +203,7 @@ class RtiBackend(Backend):
 
         t0 = time.perf_counter()
         tr = self.tr = Transcription(problem)
+        self.lbg, self.ubg = hold_rows_widened(tr)
         Jr = ca.jacobian(tr.r, tr.w)
         H = 2.0 * ca.mtimes(Jr.T, Jr)
         if options.rti_regularization > 0:
@@ -223,7 +244,7 @@ class RtiBackend(Backend):
         lbw, ubw = ca.MX.sym("lbw", nw), ca.MX.sym("ubw", nw)
         H, grad, A, gval, f0 = self.qp_data(w, P)
         # Relative bounds; an infinite bound stays infinite (hpipm replaces it by a large number).
-        sol = self.qp(h=H, g=grad, a=A, lba=ca.DM(tr.lbg) - gval, uba=ca.DM(tr.ubg) - gval,
+        sol = self.qp(h=H, g=grad, a=A, lba=ca.DM(self.lbg) - gval, uba=ca.DM(self.ubg) - gval,
                       lbx=lbw - w, ubx=ubw - w)
         # The cost of the Gauss-Newton model at the new point.
         self.step_fn = ca.Function("rti_step", [w, P, lbw, ubw],

@@ -193,13 +193,10 @@ def test_a_value_with_a_newline_is_one_problem(tmp_path: Path) -> None:
     assert problems(path) == [f"{path}:1: pdf.kind: pdf kind must be one of gaussian, mixture, uniform, grid"]
 
 
-def test_rti_with_a_control_horizon_shorter_than_the_horizon_is_refused(tmp_path: Path) -> None:
-    # hpipm fails on the hold rows at most steps: said up front, not a silently bad closed loop.
+def test_rti_takes_a_control_horizon_shorter_than_the_horizon(tmp_path: Path) -> None:
+    # hpipm holds the inputs past Tc since the hold rows have a width (tracking/backends.py).
     path = write(tmp_path, "name: t\ntrack:\n  horizon: 3.0\n  control_horizon: 2.0\n")
-    assert load_spec(path).track.control_horizon == 2.0  # ipopt (the default) holds them
-    (only,) = problems(path, ["track.solver=rti"])
-    assert only.startswith(f"{path}:4: track.control_horizon: 2.0 < horizon 3.0: the rti solver")
-    assert load_spec(path, ["track.solver=rti", "track.control_horizon=3"]).track.solver == "rti"
+    assert load_spec(path, ["track.solver=rti"]).track.control_horizon == 2.0
 
 
 def test_an_invalid_list_item_is_one_problem(tmp_path: Path) -> None:

@@ -414,6 +414,26 @@ def test_jit_key_follows_what_the_generated_code_depends_on():
     assert jit_key(rti.problem, replace(rti.options, solver="fatrop")) != key
 
 
+def test_rti_holds_the_inputs_past_a_shorter_control_horizon():
+    """Tc = Tp / 2 with hpipm: every step solves (zero-width hold rows failed 8 of 20 steps,
+    RMSE 5.6 cm), the closed loop is as good as ipopt's on the same OCP, and the planned inputs
+    past Tc stay held (to ``HOLD_WIDTH`` of a rate step per stage)."""
+    from fishexp.tracking.backends import HOLD_WIDTH
+
+    rmse = {}
+    for solver in ("rti", "ipopt"):
+        case = physical(solver=solver, duration=20.0).with_(control_horizon_steps=4)
+        m = case.metrics(case.run())
+        assert m["solver_failures"] == 0
+        rmse[solver] = m["rmse_position"]
+    assert rmse["rti"] <= 1.2 * rmse["ipopt"]
+    step = _first_step(case.with_(solver="rti"))
+    held = np.abs(np.diff(step.plan[3:], axis=0))
+    box = case.problem.box
+    half = HOLD_WIDTH * (box.rate_hi - box.rate_lo) * case.problem.sample_time
+    assert step.success and np.all(held <= 1.01 * half)
+
+
 @pytest.mark.parametrize(("solver", "library"), [("rti", "rti_qp"), ("ipopt", "nmpc_nlp")])
 def test_a_jit_solver_says_it_will_compile_until_its_library_is_cached(solver, library, tmp_path: Path):
     """The CLI prints a notice before a silent, minute-long compile (``pipeline.Hooks.note``)."""
