@@ -16,7 +16,7 @@ import numpy as np
 
 from fishexp import interrupts
 from fishexp.model import both_parametrisations, rk4_step, u_to_alpha
-from fishexp.tracking.controller import NMPC
+from fishexp.tracking.controller import NMPC, one_line
 from fishexp.tracking.estimation import EKF, EkfOptions
 from fishexp.tracking.options import NmpcOptions
 from fishexp.tracking.parametric import THETA_NAMES, effective_k_moment
@@ -77,13 +77,6 @@ def plant_rhs(scenario: Scenario) -> Callable[[np.ndarray, np.ndarray], np.ndarr
         return np.asarray(model.rhs(x, a[0], a[1]), dtype=float) + cur
 
     return f
-
-
-def _first_line(status: str) -> str:
-    """A solver status in one line: CasADi's exceptions carry several lines of call sites; the
-    last says what went wrong."""
-    lines = [line.strip() for line in str(status).splitlines() if line.strip()]
-    return lines[-1] if len(lines) > 1 else (lines[0] if lines else "")
 
 
 def _wrap(a: float) -> float:
@@ -187,7 +180,7 @@ class ClosedLoop:
             raise TrackingError(
                 f"NMPC solver ({self.options.solver}) failed {self._consecutive} times in a row at "
                 f"t = {tj:.3f} s (at most {self.scenario.max_consecutive_failures} tolerated); last "
-                f"status: {_first_line(res.status)}"
+                f"status: {one_line(res.status)}"
             )
         p = res.p
         a = p if self.problem.inputs == "alpha" else np.concatenate(u_to_alpha(p[0], p[1]), axis=None)

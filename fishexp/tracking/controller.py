@@ -16,6 +16,13 @@ from fishexp.tracking.problem import ControlProblem
 from fishexp.tracking.transcription import NP, NZ
 
 
+def one_line(status: object) -> str:
+    """A solver status in one line: CasADi's exceptions carry several lines of call sites; the
+    last says what went wrong."""
+    lines = [line.strip() for line in str(status).splitlines() if line.strip()]
+    return lines[-1] if lines else ""
+
+
 @dataclass
 class StepResult:
     """Outcome of one NMPC solve."""
@@ -167,7 +174,8 @@ class NMPC:
                 w, lam_out, ok, status, iters, cost = self.backend.solve(w0, lam, P, lbw, ubw)
             ok = ok and bool(np.all(np.isfinite(w))) and math.isfinite(cost)
         except Exception as exc:  # a crashing solver must never crash the closed loop
-            ok, status, iters, cost, w, lam_out = False, f"exception: {exc}", -1, math.nan, None, None
+            ok, status, iters, cost = False, f"exception: {one_line(exc)}", -1, math.nan
+            w, lam_out = None, None
         elapsed = time.perf_counter() - t0
         self.n_solves += 1
         if ok and w is not None and lam_out is not None:
@@ -200,7 +208,9 @@ class NMPC:
                 return w_new, lam, ok, status, i + 1, cost
             step = float(np.max(np.abs(w_new - w)))
             w, out = w_new, (w_new, lam, ok, status, i + 1, cost)
-            if step < tol:
+            if step < tol or not self._finite_at(w_new, P):
+                # Stop where the prediction diverges: linearised there, hpipm's bounds would be
+                # NaN (CasADi then printed its ~300-line input dump and raised).
                 break
         if out is None:  # iterations < 1 cannot happen (max(1, ...)); keep the type checker honest
             raise RuntimeError("no Gauss-Newton iteration ran")

@@ -492,3 +492,35 @@ def test_jit_compiled_solver_solves_what_the_vm_solves(solver, tmp_path: Path):
     backends._SOLVER_CACHE.clear()
     again = NMPC(jit.problem, jit.options)
     assert again.backend.compile_time_s == 0.0
+
+
+def test_an_rti_step_that_lands_where_the_model_diverges_stops_there_quietly(experiments: Path, capfd):
+    """smoke.yaml 1.5 m off the plan: the cold start's second Gauss-Newton step was linearised
+    where the prediction diverged; hpipm got NaN bounds and CasADi printed ~300 lines of its
+    inputs on stderr, and the step's status in track_solver.csv spanned several lines."""
+    import fishexp
+
+    spec = fishexp.load_spec(experiments / "smoke.yaml", [
+        "track.solver=rti", "track.initial_offset.X=-1.5", "track.duration=1.0"])
+    plan = fishexp.plan(spec)
+    capfd.readouterr()
+    result = fishexp.track(spec, plan)
+    assert capfd.readouterr().err == ""
+    status = result.solver["status"]
+    assert all("\n" not in s for s in status) and status[0] == "hpipm_Success"
+
+
+def test_a_solver_exception_is_a_failed_step_with_a_one_line_status(monkeypatch):
+    case = physical(solver="ipopt")
+    nmpc = case.nmpc()
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("Error in Function::operator() for 'nmpc'\n  at .../function.cpp:1736:\n"
+                           '.../conic.cpp:539: Assertion "lb <= ub" failed')
+
+    monkeypatch.setattr(nmpc.backend, "solve", crash)
+    ref = case.ref
+    x0 = ref.initial_state()
+    step = nmpc.step(x0, np.asarray(ref.p0), ref.pose(np.arange(1, case.problem.horizon_steps + 1.0)))
+    assert not step.success and step.status == 'exception: .../conic.cpp:539: Assertion "lb <= ub" failed'
+    assert np.all(np.isfinite(step.p))  # the fallback input is still applied
