@@ -10,22 +10,38 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import copy
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from fishexp import config, pipeline
 from fishexp.config import ExperimentSpec
+from fishexp.errors import InputError
 from fishexp.results import ExploreResult, PlanResult, RunData, TrackResult, read_run
 
 __all__ = ["ExploreResult", "PlanResult", "RunData", "TrackResult", "explore", "load_spec", "plan",
            "read_run", "run", "track"]
 
 
-def load_spec(path: str | Path, overrides: Sequence[str] | str | None = None) -> ExperimentSpec:
-    """Read and validate a spec file; ``overrides`` are ``"key.path=VALUE"`` strings (VALUE is
+def load_spec(path: str | Path | Mapping[str, Any],
+              overrides: Sequence[str] | str | None = None) -> ExperimentSpec:
+    """Read and validate a spec file, or a spec mapping made in Python (``{"name": ..., "plan":
+    {...}}``, the YAML's structure); ``overrides`` are ``"key.path=VALUE"`` strings (VALUE is
     YAML), as ``--set`` takes them (a single string is one override). Raises
     :class:`fishexp.InputError` with one message per problem."""
-    return config.load_spec(path, overrides)
+    items = [overrides] if isinstance(overrides, str) else list(overrides or [])
+    for item in items:  # (a tuple failed with an AttributeError deep inside)
+        if not isinstance(item, str):
+            raise TypeError(f"fishexp.load_spec: overrides are 'key.path=VALUE' strings, got "
+                            f"{type(item).__name__} {item!r}")
+    if isinstance(path, Mapping):
+        data, touched = config.apply_overrides(copy.deepcopy(dict(path)), items)
+        return config.validate_data(data, "<spec mapping>", overridden=touched)
+    if not isinstance(path, str | Path):
+        raise TypeError(f"fishexp.load_spec needs a spec file's path or a spec mapping, got "
+                        f"{type(path).__name__}")
+    return config.load_spec(path, items)
 
 
 def _checked(spec: object, function: str) -> ExperimentSpec:
@@ -57,6 +73,11 @@ def track(spec: ExperimentSpec, plan: PlanResult,
     if not isinstance(plan, PlanResult):  # (an AttributeError deep inside said nothing useful)
         raise TypeError(f"track needs the PlanResult of fishexp.plan() or fishexp.read_run(...).plan, "
                         f"got {type(plan).__name__}")
+    if plan.spec is not None:  # as fishexp track --plan: a plan of another problem is refused
+        differ = pipeline.plan_differences(plan.spec, spec)
+        if differ is not None:
+            raise InputError(f"{_source(spec)}: the plan was made with other settings than this spec: "
+                             f"{differ}; track it with its own spec (plan.spec) or the same values")
     return pipeline.track_result(spec, plan, pipeline.Hooks(progress=progress), _source(spec))
 
 

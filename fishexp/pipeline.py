@@ -293,7 +293,6 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
     cannot be read any more (a moved grid file, a key of an older fishexp): then nothing is
     checked."""
     from fishexp.config import load_spec
-    from fishexp.config.overrides import flatten_dotted
 
     config = plan_dir / "config.yaml"
     try:
@@ -301,6 +300,18 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
     except InputError as exc:
         return (f"--plan {plan_dir}: cannot check that the plan matches this spec ({exc.problems[0]}); "
                 "tracking it as it is")
+    differ = plan_differences(theirs, spec)
+    if differ is None:
+        return None
+    raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {differ}; "
+                     f"track it with its own {config} (or --set the same values)")
+
+
+def plan_differences(theirs: ExperimentSpec, spec: ExperimentSpec) -> str | None:
+    """``None`` when a plan made for ``theirs`` is the one ``spec`` would make
+    (:func:`fishexp.build.plans_alike`); else the first differing keys, ``key (a there, b here)``."""
+    from fishexp.config.overrides import flatten_dotted
+
     if build.plans_alike(theirs, spec):
         return None
     ra, rb = theirs.resolved(), spec.resolved()
@@ -309,9 +320,7 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
     differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)] or ["(the planning problem)"]
     shown = ", ".join(f"{k} ({a.get(k)!r} there, {b.get(k)!r} here)" if k in a or k in b else k
                       for k in differ[:3])
-    more = f" and {len(differ) - 3} more" if len(differ) > 3 else ""
-    raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {shown}{more}; "
-                     f"track it with its own {config} (or --set the same values)")
+    return shown + (f" and {len(differ) - 3} more" if len(differ) > 3 else "")
 
 
 @_interruptible

@@ -80,10 +80,34 @@ def test_to_pandas_gives_the_csv_columns(cli_run: Path) -> None:
         np.testing.assert_array_equal(frame["X"].to_numpy(), files["X"])
 
 
+def test_a_spec_made_in_python_is_validated_like_a_file() -> None:
+    spec = fishexp.load_spec({"name": "mine", "plan": {"harmonics": 6}}, ["plan.dt=0.05"])
+    assert (spec.name, spec.plan.harmonics, spec.plan.dt) == ("mine", 6, 0.05)
+    with pytest.raises(fishexp.InputError) as err:
+        fishexp.load_spec({"name": "mine", "plan": {"harmonics": -1, "bogus": 2}})
+    assert err.value.problems == [
+        "<spec mapping>: plan.harmonics: Input should be greater than or equal to 1",
+        "<spec mapping>: plan.bogus: unknown key"]
+    with pytest.raises(TypeError, match=r"overrides are 'key.path=VALUE' strings, got tuple"):
+        fishexp.load_spec(REPO / "experiments" / "smoke.yaml", [("plan.harmonics", 5)])  # type: ignore[list-item]
+    with pytest.raises(TypeError, match="a spec file's path or a spec mapping, got int"):
+        fishexp.load_spec(3)  # type: ignore[arg-type]
+
+
 def test_track_says_what_it_needs() -> None:
     spec = fishexp.load_spec(REPO / "experiments" / "smoke.yaml")
     with pytest.raises(TypeError, match="PlanResult"):
         fishexp.track(spec, None)  # type: ignore[arg-type]
+
+
+def test_track_refuses_a_plan_of_another_problem(cli_run: Path) -> None:
+    """As ``fishexp track --plan``: the plan's own spec (read_run's ``plan.spec``) must make it."""
+    plan = fishexp.read_run(cli_run).plan
+    assert plan is not None and plan.spec is not None
+    other = fishexp.load_spec(REPO / "experiments" / "smoke.yaml", ["plan.harmonics=6"])
+    with pytest.raises(fishexp.InputError, match=r"<spec smoke>: the plan was made with other settings "
+                       r"than this spec: plan.harmonics \(8 there, 6 here\)"):
+        fishexp.track(other, plan)
 
 
 def test_results_print_as_one_short_line(cli_run: Path) -> None:

@@ -76,6 +76,8 @@ def _line(err: Any, path: list[str], node: Any, msg: str, source: str, lines: Li
     keypath = ".".join(path) or "(top level)"
     if _overridden(path, overridden):
         where = "--set"
+    elif not lines:  # a mapping made in Python: no file lines to point at
+        where = source
     else:
         line = next((lines[tuple(path[:n])] for n in range(len(path), 0, -1)
                      if tuple(path[:n]) in lines), 1)
