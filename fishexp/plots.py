@@ -67,8 +67,13 @@ def pdf_surface_figure(xg: np.ndarray, yg: np.ndarray, density: np.ndarray) -> A
     """The target PDF as a 3-D surface (paper Fig. 5). ``density[i_y, i_x]``."""
     fig = _figure((8, 5))
     ax = fig.add_subplot(projection="3d")
+    # At most ~80 facets per side, each drawn (rcount/ccount): matplotlib's own resampling of the
+    # fine contour grid, antialiased, drew moire rings on the slopes.
+    sx, sy = max(1, len(xg) // 80), max(1, len(yg) // 80)
+    xg, yg, density = xg[::sx], yg[::sy], density[::sy, ::sx]
     gx, gy = np.meshgrid(xg, yg)
-    ax.plot_surface(gx, gy, density, cmap="viridis", linewidth=0, antialiased=True)
+    ax.plot_surface(gx, gy, density, cmap="viridis", linewidth=0, antialiased=False,
+                    rcount=len(yg), ccount=len(xg))
     ax.set(xlabel="X [m]", ylabel="Y [m]", zlabel="PDF [1/m^2]", title="target PDF")
     return fig
 
@@ -95,8 +100,26 @@ def draw_plan(ax: Any, plan: Columns, density: Density | None = None,
     if ergodic_metric is not None:
         title += f" (E = {ergodic_metric:.4g})"
     ax.set(xlabel="X [m]", ylabel="Y [m]", title=title)
-    ax.legend(loc="upper right")
+    _legend_beside(ax)
     return ax
+
+
+def _legend_beside(ax: Any) -> None:
+    """The legend right of the (square, equal-aspect) axes: inside, it hid the start marker or
+    the path in a corner."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=9)
+
+
+def _show_all(ax: Any, *paths: tuple[np.ndarray, np.ndarray]) -> None:
+    """Widen the domain's limits to every path (a closed loop may leave the tank)."""
+    x = np.concatenate([np.asarray(p[0], float) for p in paths])
+    y = np.concatenate([np.asarray(p[1], float) for p in paths])
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    pad = 0.03 * max(x1 - x0, y1 - y0)
+    if np.nanmin(x) < x0 or np.nanmax(x) > x1:
+        ax.set_xlim(min(x0, np.nanmin(x) - pad), max(x1, np.nanmax(x) + pad))
+    if np.nanmin(y) < y0 or np.nanmax(y) > y1:
+        ax.set_ylim(min(y0, np.nanmin(y) - pad), max(y1, np.nanmax(y) + pad))
 
 
 def draw_tracking(ax: Any, plan: Columns | None, track: Columns, density: Density | None = None) -> Any:
@@ -106,11 +129,17 @@ def draw_tracking(ax: Any, plan: Columns | None, track: Columns, density: Densit
         _pdf_contours(ax, *density)
     X, Y = (plan["X"], plan["Y"]) if plan is not None else (track["X_ref"], track["Y_ref"])
     ax.plot(X, Y, color="tab:red", lw=1.5, label="plan")
+    if plan is not None and len(plan["t"]) and track["t"][-1] > plan["t"][-1]:
+        # Past T the reference is the plan's continuation (SPEC §5): what the fish then tracks.
+        past = track["t"] >= plan["t"][-1]
+        ax.plot(track["X_ref"][past], track["Y_ref"][past], "--", color="tab:orange", lw=1.2,
+                label="reference past T")
     ax.plot(track["X"], track["Y"], ":", color="tab:blue", lw=1.8, label="closed loop")
     ax.plot(X[0], Y[0], "s", color="tab:green", ms=8, label="plan start")
     ax.plot(track["X"][0], track["Y"][0], "o", color="tab:red", ms=7, label="fish start")
     ax.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory tracking")
-    ax.legend(loc="upper right")
+    _show_all(ax, (X, Y), (track["X"], track["Y"]), (track["X_ref"], track["Y_ref"]))
+    _legend_beside(ax)
     return ax
 
 

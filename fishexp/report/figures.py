@@ -25,8 +25,9 @@ from fishexp.results import (
 )
 
 
-def density_grid(spec: ExperimentSpec, n: int = 121) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The target PDF on an ``n``-point grid per side: ``xg, yg, density[i_y, i_x]``."""
+def density_grid(spec: ExperimentSpec, n: int = 241) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The target PDF on an ``n``-point grid per side: ``xg, yg, density[i_y, i_x]`` (121 drew the
+    paper PDF's innermost contour as a hexagon)."""
     L1, L2 = spec.domain.size
     xg, yg = np.linspace(0, L1, n), np.linspace(0, L2, max(21, round(n * L2 / L1)))
     gx, gy = np.meshgrid(xg, yg)
