@@ -13,6 +13,9 @@ from fishexp.plots import _subplots
 
 Columns = Mapping[str, np.ndarray]
 
+#: The field's values are in the user's units (SPEC §10: a temperature, e.g. degC).
+FIELD_LABEL = "field [field units]"
+
 
 def _extent(maps: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
     x, y = maps["x"], maps["y"]
@@ -38,7 +41,7 @@ def draw_exploration(ax: Any, explore: Columns, maps: Mapping[str, np.ndarray],
                      metrics: Mapping[str, Any]) -> Any:
     """The path over the true field, the start, the true and the final estimated hotspot."""
     im = _image(ax, maps["truth"], maps)
-    ax.figure.colorbar(im, ax=ax, shrink=0.8, label="field")
+    ax.figure.colorbar(im, ax=ax, shrink=0.8, label=FIELD_LABEL)
     ax.plot(explore["X"], explore["Y"], color="white", lw=0.9, label="fish")
     ax.plot(explore["X"][0], explore["Y"][0], "s", color="tab:green", ms=7, label="start")
     mean = maps["mean"][-1]
@@ -69,21 +72,26 @@ def snapshots_figure(maps: Mapping[str, np.ndarray], readings: Columns, replans:
     idx = snapshot_indices(len(maps["t"]))
     fig, axes = _subplots(len(idx) + 1, 2, figsize=(12, 2.3 * (len(idx) + 1) + 0.6), squeeze=False)
     lo, hi = float(np.min(maps["truth"])), float(np.max(maps["truth"]))
-    _image(axes[0, 0], maps["truth"], maps, vmin=lo, vmax=hi)
+    bar = {"shrink": 0.85, "pad": 0.02}
+    im = _image(axes[0, 0], maps["truth"], maps, vmin=lo, vmax=hi)
+    fig.colorbar(im, ax=axes[0, 0], label=FIELD_LABEL, **bar)
     _hotspots(axes[0, 0], metrics, None)
     axes[0, 0].set_title("truth", fontsize=9)
-    _image(axes[0, 1], maps["std"][idx[-1]], maps, cmap="viridis")
+    im = _image(axes[0, 1], maps["std"][idx[-1]], maps, cmap="viridis")
+    fig.colorbar(im, ax=axes[0, 1], label="std [field units]", **bar)
     axes[0, 1].set_title(f"posterior std at t = {maps['t'][idx[-1]]:.0f} s", fontsize=9)
     for row, k in enumerate(idx, start=1):
         t = float(maps["t"][k])
         # The readings this estimate was fitted on (the one taken at t goes into the next).
         sel = np.arange(readings["t"].size) < int(replans["readings"][k])
-        _image(axes[row, 0], maps["mean"][k], maps, vmin=lo, vmax=hi)
+        im = _image(axes[row, 0], maps["mean"][k], maps, vmin=lo, vmax=hi)
+        fig.colorbar(im, ax=axes[row, 0], label="estimate [field units]", **bar)
         axes[row, 0].plot(readings["X"][sel], readings["Y"][sel], ".", color="white", ms=1.5)
         est = (float(replans["argmax_X"][k]), float(replans["argmax_Y"][k]))
         _hotspots(axes[row, 0], metrics, est)
         axes[row, 0].set_title(f"estimate at t = {t:.0f} s ({int(sel.sum())} readings)", fontsize=9)
-        _image(axes[row, 1], maps["target"][k], maps, cmap="Greens")
+        im = _image(axes[row, 1], maps["target"][k], maps, cmap="Greens")
+        fig.colorbar(im, ax=axes[row, 1], label="density [1/m^2]", **bar)
         axes[row, 1].set_title(f"target density at t = {t:.0f} s", fontsize=9)
     return fig
 
@@ -96,7 +104,7 @@ def errors_figure(replans: Columns, metrics: Mapping[str, Any], localize_radius:
     axes[0].axhline(localize_radius, color="tab:red", ls="--", lw=1, label="localize_radius")
     axes[0].set(ylabel="hotspot error [m]")
     axes[1].plot(t, replans["map_rmse"], "o-", ms=3, color="tab:purple")
-    axes[1].set(xlabel="t [s]", ylabel="map RMSE")
+    axes[1].set(xlabel="t [s]", ylabel="map RMSE [field units]")
     tl = metrics.get("time_to_localize_s")
     for ax in axes:
         ax.grid(alpha=0.3, which="both")
