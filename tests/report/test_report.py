@@ -165,6 +165,23 @@ def test_the_sweep_page_marks_the_best_value_each_way_and_every_tie(tmp_path: Pa
     assert starred == [["0.05"], ["0.05", "2063.9"], []]
 
 
+def test_the_sweep_page_marks_no_best_objective_when_its_weights_are_swept(tmp_path: Path) -> None:
+    import re
+
+    from fishexp.csvio import csv_text
+    from fishexp.report.sweep_report import sweep_report_html
+
+    (tmp_path / "sweep.yaml").write_text("base: x.yaml\ngrid: {plan.ergodic_weight: [5.0, 20.0]}\n")
+    (tmp_path / "summary.csv").write_text(csv_text({
+        "case": ["a", "b"], "index": [0, 1], "plan.ergodic_weight": [5.0, 20.0], "status": ["ok", "ok"],
+        "plan.objective": [0.0212, 0.0815],        # q E + effort: smaller with q = 5, not better
+        "plan.ergodic_metric": [0.0041, 0.0033]}))
+    page = sweep_report_html(tmp_path)
+    rows = re.findall(r"<tr>(.*?)</tr>", page, re.S)[1:3]
+    assert [re.findall(r"<strong>([^<]*) &#9733;</strong>", r) for r in rows] == [[], ["0.0033"]]
+    assert "No plan.objective is marked: the sweep changes its weights (plan.ergodic_weight)." in page
+
+
 def test_a_sweep_report_links_every_case(tmp_path: Path) -> None:
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  plan.max_iterations: [4]\n"
                                   "  track.duration: [1.0]\n")
