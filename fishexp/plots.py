@@ -250,25 +250,31 @@ def estimates_figure(track: Columns, names: Sequence[str], plant_k_moment: Any =
     return fig
 
 
-def solve_time_figure(solver: Columns) -> Any:
-    """NMPC solve time per control step."""
+def solve_time_figure(solver: Columns, period: float | None = None) -> Any:
+    """NMPC solve time per control step, and the control ``period`` [s] it must stay under (log
+    scale: a period 100x the solve would flatten the solve times on a linear one)."""
     fig, ax = _subplots(figsize=(8, 3.5))
-    ax.plot(solver["t"], np.asarray(solver["solve_time_s"]) * 1e3, ".-", ms=3)
-    ax.set(xlabel="t [s]", ylabel="solve time [ms]", title="NMPC solve time per step")
-    ax.grid(alpha=0.3)
+    ax.semilogy(solver["t"], np.maximum(np.asarray(solver["solve_time_s"]) * 1e3, 1e-3), ".-", ms=3,
+                label="solve time")
+    if period is not None:
+        ax.axhline(period * 1e3, color="tab:red", ls="--", lw=1, label=f"control period {period:g} s")
+        ax.legend(fontsize=8)
+    ax.set(xlabel="t [s]", ylabel="solve time [ms] (log)", title="NMPC solve time per step")
+    ax.grid(alpha=0.3, which="both")
     return fig
 
 
 def sweep_figure(metric: str, xlabel: str, series: Mapping[str, tuple[Sequence[Any], Sequence[float]]],
-                 categorical: bool = False) -> Any:
-    """One metric against the first swept key, a line per value of the other keys."""
+                 categorical: bool = False, ylabel: str | None = None) -> Any:
+    """One metric against the first swept key, a line per value of the other keys (markers
+    only for a categorical key: nothing lies between ``ipopt`` and ``fatrop``)."""
     fig, ax = _subplots(figsize=(7, 4))
     for label, (x, y) in series.items():
         xs = range(len(x)) if categorical else x
-        ax.plot(list(xs), y, "o-", label=label or None)
+        ax.plot(list(xs), y, "o" if categorical else "o-", label=label or None)
         if categorical:
             ax.set_xticks(list(xs), [str(v) for v in x])
-    ax.set(xlabel=xlabel, ylabel=metric, title=metric)
+    ax.set(xlabel=xlabel, ylabel=ylabel or metric, title=metric)
     ax.grid(alpha=0.3)
     # A legend of many lines (e.g. 12 seeds) would squeeze the axes to nothing: beside the axes
     # in columns up to 24 lines, none beyond (the summary table names them).

@@ -14,6 +14,7 @@ import numpy as np
 from fishexp import build, plots
 from fishexp.config import ExperimentSpec, load_spec
 from fishexp.csvio import read_csv
+from fishexp.report.formatting import with_unit
 from fishexp.results import (
     ITERATION_COLUMNS,
     PLAN_COLUMNS,
@@ -125,7 +126,8 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
             out / "track_rates.png"))
         if (run_dir / "track_solver.csv").exists():
             solver = read_columns(run_dir / "track_solver.csv", SOLVER_COLUMNS)
-            written.append(plots.save(plots.solve_time_figure(solver), out / "track_solve_time.png"))
+            written.append(plots.save(plots.solve_time_figure(solver, spec.track.sample_time),
+                                      out / "track_solve_time.png"))
         if animate:
             from fishexp.report.animation import write_tracking_animation
 
@@ -213,6 +215,6 @@ def draw_sweep(sweep_dir: Path) -> list[Path]:
             # Repeats (several seeds) average into one point.
             ys = [_mean([y_all[i] for i in sel if x_all[i] == x]) for x in xs]
             series[label] = (xs, ys)
-        fig = plots.sweep_figure(metric, x_key, series, categorical)
+        fig = plots.sweep_figure(metric, x_key, series, categorical, with_unit(metric))
         written.append(plots.save(fig, sweep_dir / "figures" / f"{metric}.png"))
     return written

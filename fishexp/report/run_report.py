@@ -34,7 +34,8 @@ CAPTIONS: dict[str, str] = {
                            "from the controller's model.",
     "track_inputs.png": "Applied inputs, held over each control period, with the boxes the tracker enforces.",
     "track_rates.png": "Applied input changes per control period against the rate limits.",
-    "track_solve_time.png": "NMPC solve time per control step, to compare with the control period.",
+    "track_solve_time.png": "NMPC solve time per control step against the control period (dashed): a "
+                            "real-time controller stays under it.",
     "simulation.png": "Open-loop plant from rest under constant inputs: path, speed and yaw rate.",
     "explore_path.png": "The fish's path over the true field (never seen by the fish): it should visit "
                         "the hottest spot (cyan star) and end with its estimate (green cross) on it.",
