@@ -105,8 +105,10 @@ def compare_figure(cmp: Comparison) -> Any:
                             color=colour, lw=1.2, label=f"{name}: hotspot estimate")
     ax_path.set(xlabel="X [m]", ylabel="Y [m]", title="paths")
     ax_path.set_aspect("equal", adjustable="datalim")
-    ax_err.set(xlabel="t [s]", ylabel="error [m]", title="tracking error (position) / exploration "
-                                                         "error (hotspot estimate)")
+    kinds = [title for f, title in (("track.csv", "tracking error (position)"),
+                                    ("replans.csv", "exploration error (hotspot estimate)"))
+             if any(f in files for files in cmp.files)]
+    ax_err.set(xlabel="t [s]", ylabel="error [m]", title=" / ".join(kinds) or "no errors over time")
     ax_err.grid(alpha=0.3, which="both")
     for ax in (ax_path, ax_err):
         if ax.lines:  # (an empty legend is a matplotlib warning on the terminal)

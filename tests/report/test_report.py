@@ -215,6 +215,13 @@ def test_compare_prints_the_table_and_writes_the_figure(runs: tuple[Path, Path],
     assert (out / "figures" / "compare.png").is_file() and (out / "report.html").is_file()
 
 
+def test_the_compare_figure_names_only_the_errors_it_draws(runs: tuple[Path, Path]) -> None:
+    from fishexp.report.compare import compare_figure, compare_runs
+
+    fig = compare_figure(compare_runs(list(runs)))
+    assert fig.axes[1].get_title() == "tracking error (position)"  # two tracking runs, no exploration
+
+
 @pytest.mark.parametrize("args", [["one"], ["one", "nowhere"]])
 def test_compare_refuses_bad_input(runs: tuple[Path, Path], tmp_path: Path, args: list[str]) -> None:
     paths = [str(runs[0]) if a == "one" else str(tmp_path / a) for a in args]
