@@ -21,6 +21,18 @@ from typing import Any as _Any
 
 from fishexp.errors import ComputationError, FishexpError, InputError
 
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fishexp")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "0+unknown"
+
+
+__version__ = _version()
+
 __all__ = [
     "ComputationError",
     "ExperimentSpec",
@@ -30,6 +42,7 @@ __all__ = [
     "PlanResult",
     "RunData",
     "TrackResult",
+    "__version__",
     "explore",
     "load_spec",
     "plan",

@@ -40,9 +40,19 @@ QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress outpu
 T = TypeVar("T")
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        import fishexp
+
+        _say(f"fishexp {fishexp.__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _main(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
 ) -> None:
     # Figures are files here: the command line (and only it) picks the non-interactive backend.
     os.environ.setdefault("MPLBACKEND", "Agg")

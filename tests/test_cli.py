@@ -292,3 +292,11 @@ def test_shell_completion_completes_commands_and_leaves_paths_to_the_shell() -> 
     # A spec or run directory argument: no candidates of fishexp's own, so bash's
     # `complete -o default` completes file names.
     assert complete("fishexp run exp", 2) == []
+
+
+def test_version_is_printed_and_matches_the_package() -> None:
+    import fishexp
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0 and result.stdout.strip() == f"fishexp {fishexp.__version__}"
+    assert fishexp.__version__[0].isdigit()
