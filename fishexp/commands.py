@@ -177,7 +177,8 @@ def validate(path: Path, overrides: list[str]) -> str:
     """``fishexp validate``: a spec (with its overrides) or a sweep file and every case of it;
     the line that says what was checked."""
     from fishexp.config import read_yaml
-    from fishexp.sweep.spec import is_sweep_file, load_sweep
+    from fishexp.config.loading import is_sweep_file
+    from fishexp.sweep.spec import load_sweep
 
     data, _ = read_yaml(Path(path))
     if is_sweep_file(data):

@@ -300,3 +300,15 @@ def test_version_is_printed_and_matches_the_package() -> None:
     result = runner.invoke(app, ["--version"])
     assert result.exit_code == 0 and result.stdout.strip() == f"fishexp {fishexp.__version__}"
     assert fishexp.__version__[0].isdigit()
+
+
+@pytest.mark.parametrize("command", ["run", "plan", "validate"])
+def test_a_sweep_file_given_as_a_spec_says_to_use_fishexp_sweep(command: str, experiments: Path) -> None:
+    path = str(experiments / "sweep-weights.yaml")
+    result = runner.invoke(app, [command, path, "--set", "plan.max_iterations=1"])
+    assert result.exit_code == 2
+    if command == "validate":  # validate checks sweep files, but not with --set
+        assert "is a sweep file" in result.stderr
+    else:
+        assert result.stderr.strip() == (f"error: {path}: a sweep file, not an experiment spec: run it with "
+                                         f"fishexp sweep {path}")

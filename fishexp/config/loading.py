@@ -33,6 +33,20 @@ def validate_data(
         raise InputError(format_errors(exc, source, data, lines or {}, overridden or set())) from None
 
 
+#: The sections of a spec (``name`` and ``seed`` are a sweep's keys too).
+SPEC_SECTIONS = frozenset(ExperimentSpec.model_fields) - {"name", "seed"}
+#: Keys only a sweep file has.
+SWEEP_KEYS = frozenset({"base", "grid", "zip", "repeats", "command"})
+
+
+def is_sweep_file(data: dict[str, Any]) -> bool:
+    """Whether a YAML mapping is a sweep file rather than a spec: it names a base spec, or has a
+    sweep's keys and no spec section (a missing ``base`` or a stray section: the sweep's
+    validation says so)."""
+    keys = set(data)
+    return "base" in keys or (bool(keys & SWEEP_KEYS) and not keys & SPEC_SECTIONS)
+
+
 def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None,
               command: str | None = None) -> ExperimentSpec:
     """Read, override and validate a spec file (:class:`~fishexp.errors.InputError` with one
@@ -40,6 +54,8 @@ def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None,
     (one string is one override); ``command``: see :func:`validate_data`."""
     path = Path(path)
     data, lines = read_yaml(path)
+    if is_sweep_file(data):  # (each sweep key was an "unknown key", with no word of `sweep`)
+        raise InputError(f"{path}: a sweep file, not an experiment spec: run it with fishexp sweep {path}")
     items = [overrides] if isinstance(overrides, str) else list(overrides or [])
     data, touched = apply_overrides(data, items)
     return validate_data(data, str(path), lines, path.parent, touched, command)

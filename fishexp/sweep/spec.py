@@ -15,8 +15,9 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import ConfigDict, Field, ValidationError, field_validator
 
-from fishexp.config import ExperimentSpec, format_errors, read_yaml, set_dotted, validate_data
+from fishexp.config import format_errors, read_yaml, set_dotted, validate_data
 from fishexp.config.base import NoBoolAsNumber
+from fishexp.config.loading import SPEC_SECTIONS, is_sweep_file
 from fishexp.errors import InputError
 
 Command = Literal["plan", "track", "run", "explore"]
@@ -86,20 +87,6 @@ class Sweep:
         data = self.spec.model_dump(by_alias=True)
         data["base"] = str(self.base_path)
         return data
-
-
-#: Top-level sections of an experiment spec (a file with these and no ``base`` is not a sweep).
-SPEC_SECTIONS = frozenset(ExperimentSpec.model_fields) - {"name", "seed"}
-#: Keys only a sweep file has.
-SWEEP_KEYS = frozenset({"base", "grid", "zip", "repeats", "command"})
-
-
-def is_sweep_file(data: dict[str, Any]) -> bool:
-    """Whether a YAML mapping is a sweep file rather than a spec: it names a base spec, or has a
-    sweep's keys and no spec section (a missing ``base`` or a stray section: the sweep's
-    validation says so)."""
-    keys = set(data)
-    return "base" in keys or (bool(keys & SWEEP_KEYS) and not keys & SPEC_SECTIONS)
 
 
 def load_sweep(path: Path | str) -> Sweep:
