@@ -287,6 +287,8 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
         for name, value in metric_rows(read_json(metrics_path)):
             table.add_row(name, format_value(value))
         console.print(table)
+    elif info.get("status") == "ok" and not (run_dir / "compare.csv").is_file():
+        console.print(f"no metrics: {metrics_path} is missing")  # (said nothing: looked like none)
     if (run_dir / "compare.csv").is_file():  # a comparison: its table, as `compare` printed it
         cols = read_csv(run_dir / "compare.csv")
         table = Table(*cols, title="metrics")

@@ -312,3 +312,14 @@ def test_a_sweep_file_given_as_a_spec_says_to_use_fishexp_sweep(command: str, ex
     else:
         assert result.stderr.strip() == (f"error: {path}: a sweep file, not an experiment spec: run it with "
                                          f"fishexp sweep {path}")
+
+
+def test_show_says_when_an_ok_run_has_lost_its_metrics(experiments: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    plan = runner.invoke(app, ["plan", str(experiments / "smoke.yaml"), "--out", str(out), "-q",
+                               "--set", "plan.max_iterations=2"])
+    assert plan.exit_code == 0, plan.output
+    assert "plan.ergodic_metric" in runner.invoke(app, ["show", str(out)]).stdout
+    (out / "metrics.json").unlink()
+    shown = runner.invoke(app, ["show", str(out)])
+    assert shown.exit_code == 0 and f"no metrics: {out / 'metrics.json'} is missing" in shown.stdout
