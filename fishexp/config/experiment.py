@@ -165,3 +165,14 @@ class ExperimentSpec(Spec):
     def resolved(self) -> dict[str, Any]:
         """The spec as a plain dict with every default filled in (what config.yaml holds)."""
         return self.model_dump(mode="json")
+
+    def __repr__(self) -> str:
+        # One short line, as the result objects print (pydantic's was ~2,900 characters);
+        # dump_spec(spec) or spec.resolved() give everything.
+        p, t = self.plan, self.track
+        field = f", field={self.field.kind}" if self.field is not None else ""
+        return (f"ExperimentSpec(name={self.name!r}, model={self.model.preset}, pdf={self.pdf.kind}, "
+                f"domain={list(self.domain.size)}, plan={p.method}/{p.inputs} T={p.horizon:g} s "
+                f"dt={p.dt:g} K={p.harmonics}, track={t.solver}/{t.inputs} {t.duration:g} s{field})")
+
+    __str__ = __repr__

@@ -291,3 +291,10 @@ def test_set_reaches_list_elements_and_their_errors_point_at_set(experiments: Pa
     assert problems(mixture, ["pdf.components.0.weight=-1"])[0].startswith("--set: pdf.components.0.weight:")
     # A list index below a key the file does not have: still --set's fault.
     assert problems(experiments / "smoke.yaml", ["track.Q.0=5"])[0].startswith("--set: track.Q")
+
+
+def test_a_spec_prints_as_one_short_line(tmp_path: Path) -> None:
+    spec = load_spec(write(tmp_path, "name: t\nplan: {horizon: 4.0, harmonics: 6}\n"))
+    text = repr(spec)
+    assert "\n" not in text and len(text) < 200 and text.startswith("ExperimentSpec(name='t', model=")
+    assert "T=4 s" in text and "K=6" in text and str(spec) == text
