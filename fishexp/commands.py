@@ -166,7 +166,7 @@ def explore(spec_path: Path, overrides: list[str], out: Path | None, argv: list[
     """``fishexp explore``: online exploration of the spec's unknown field (SPEC §10)."""
     spec = load_spec(spec_path, overrides, command="explore")
     with progress_bar("explore [simulated s]", quiet) as update:
-        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"))
+        hooks = Hooks(progress=update, warn=lambda m: echo(f"warning: {m}"), note=echo)
         path, result = pipeline.explore_run(spec, out, argv, hooks, str(spec_path))
     echo(_explore_summary(result.metrics))
     return path

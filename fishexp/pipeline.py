@@ -136,6 +136,17 @@ def _plan_outside_tracker_box(spec: ExperimentSpec, plan: PlanResult) -> str:
     return "; ".join(parts)
 
 
+def _note_compile(problem: Any, options: Any, hooks: Hooks) -> None:
+    """Say before the NMPC's first compile of a configuration (a minute or more of silence)."""
+    from fishexp import tracking as tr
+
+    if hooks.note is not None:
+        cache = tr.needs_compile(problem, options)
+        if cache is not None:
+            hooks.note(f"compiling the NMPC's C code (track.jit: the first run of this configuration; "
+                       f"cached in {cache} for the next runs)")
+
+
 def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: Hooks) -> TrackResult:
     from fishexp import tracking as tr
 
@@ -145,11 +156,7 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
         if outside:
             hooks.warn(f"the plan's inputs leave the tracker's box ({outside}): it cannot follow the plan "
                        "there (plan with constraints.u_box_in_alpha, or track with inputs alpha)")
-    if hooks.note is not None:
-        cache = tr.needs_compile(tracking.problem, tracking.options)
-        if cache is not None:  # a minute or more without output otherwise
-            hooks.note(f"compiling the NMPC's C code (track.jit: the first run of this configuration; "
-                       f"cached in {cache} for the next runs)")
+    _note_compile(tracking.problem, tracking.options, hooks)
     rng = np.random.default_rng(spec.seed)
     try:
         solution = tr.simulate_closed_loop(tracking.problem, tracking.options, tracking.scenario,
@@ -203,6 +210,7 @@ def _explore(spec: ExperimentSpec, exploring: _Exploring, hooks: Hooks) -> Explo
             hooks.warn(f"explore.duration {e.duration:g} s is too short for a lawnmower pass at the "
                        f"cruise speed ({speed:.3g} m/s): one row at spacing {spacing:g} m, and the pass "
                        "does not finish; set explore.row_spacing or a longer duration")
+    _note_compile(exploring.fish.control, exploring.fish.nmpc, hooks)
     try:
         solution = explore(exploring.options, exploring.fish, hooks.progress)
     except (TrackingError, PlanningError) as exc:

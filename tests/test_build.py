@@ -94,3 +94,24 @@ def test_the_user_is_told_before_the_nmpc_compiles(experiments: Path, monkeypatc
     with pytest.raises(Stop):
         pipeline.track_result(spec, plan, pipeline.Hooks(note=notes.append))
     assert len(notes) == 1 and "compiling the NMPC" in notes[0] and str(tmp_path) in notes[0]
+
+
+def test_the_user_is_told_before_the_explorations_nmpc_compiles(experiments: Path, monkeypatch,
+                                                                tmp_path: Path) -> None:
+    import fishexp.exploration
+    from fishexp import pipeline, tracking
+    from fishexp.config import load_spec
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    spec = load_spec(experiments / "explore.yaml", ["explore.duration=30"], command="explore")
+    monkeypatch.setattr(tracking, "needs_compile", lambda problem, options: tmp_path)
+    monkeypatch.setattr(fishexp.exploration, "explore", stop)
+    notes: list[str] = []
+    with pytest.raises(Stop):
+        pipeline.explore_result(spec, pipeline.Hooks(note=notes.append))
+    assert len(notes) == 1 and "compiling the NMPC" in notes[0]
