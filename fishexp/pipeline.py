@@ -93,10 +93,39 @@ def _plan(spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult
         raise ComputationError(f"planning failed: {exc}", partial) from None
     result = PlanResult.from_solution(solution, planning.problem.inputs,
                                       plan_metrics(planning.problem, solution), spec)
-    if not solution.converged and hooks.warn is not None:
-        hooks.warn(f"the plan did not converge within {spec.plan.max_iterations} iterations "
-                   f"({solution.message}); written with converged: false")
+    if hooks.warn is not None:
+        if not solution.converged:
+            hooks.warn(f"the plan did not converge within {spec.plan.max_iterations} iterations "
+                       f"({solution.message}); written with converged: false")
+        for problem in plan_problems(spec, result.metrics):
+            hooks.warn(problem)
     return result
+
+
+#: A plan whose re-integration moves it by more than this (m) is warned about: the check of
+#: SPEC §7 re-integrates plan.csv with an accurate ODE solver, within 0.5 mm. (The fish is open-loop
+#: unstable: explore.yaml's 90 s plan, 4e-7 m off per sample, drifts 2.2 mm from its first sample.)
+INTEGRATION_WARNING_M = 5e-4
+
+
+def plan_problems(spec: ExperimentSpec, metrics: dict[str, Any]) -> list[str]:
+    """What is wrong with a plan that the planner returned anyway: outside its boxes or the
+    domain (pto keeps those by a barrier), or integrated too coarsely for its model."""
+    out = []
+    L = max(spec.domain.size)
+    if metrics.get("max_domain_violation", 0.0) > 1e-6 * L:
+        out.append(f"the plan leaves the domain by {metrics['max_domain_violation']:.3g} m (the planner's "
+                   "barrier could not keep it in from this start: see plan.csv)")
+    for key, what in (("max_input_violation", "input box"), ("max_rate_violation", "rate box"),
+                      ("max_u_box_violation", "u box (eq. 45)")):
+        if metrics.get(key, 0.0) > 1e-6:
+            out.append(f"the plan leaves its {what} by {metrics[key]:.3g} ({key})")
+    err = metrics.get("integration_error_m", 0.0)
+    if not err <= INTEGRATION_WARNING_M:  # (inf and NaN too)
+        out.append(f"the plan's RK4 steps are coarse for this model (plan.substeps = {spec.plan.substeps} "
+                   f"per dt = {spec.plan.dt:g} s): its inputs integrated finely drift from it by up to "
+                   f"{err * 1e3:.3g} mm (integration_error_m); raise plan.substeps")
+    return out
 
 
 @_interruptible

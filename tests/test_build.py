@@ -115,3 +115,34 @@ def test_the_user_is_told_before_the_explorations_nmpc_compiles(experiments: Pat
     with pytest.raises(Stop):
         pipeline.explore_result(spec, pipeline.Hooks(note=notes.append))
     assert len(notes) == 1 and "compiling the NMPC" in notes[0]
+
+
+def test_a_plan_outside_its_domain_or_integrated_coarsely_is_warned_about(experiments: Path) -> None:
+    from fishexp.config import load_spec
+    from fishexp.pipeline import plan_problems
+
+    spec = load_spec(experiments / "physical.yaml")
+    assert plan_problems(spec, {"max_domain_violation": 0.0, "integration_error_m": 2e-6}) == []
+    (out,) = plan_problems(spec, {"max_domain_violation": 0.155})
+    assert out.startswith("the plan leaves the domain by 0.155 m")
+    (coarse,) = plan_problems(spec, {"integration_error_m": 0.459})
+    assert "plan.substeps = 2 per dt = 0.5 s" in coarse and "459 mm" in coarse
+    assert len(plan_problems(spec, {"integration_error_m": float("inf"), "max_rate_violation": 0.01})) == 2
+
+
+def test_the_integration_error_of_a_plan_is_what_an_accurate_solver_finds(experiments: Path) -> None:
+    """dt = 5 s with 2 RK4 sub-steps: the plan drifts ~0.46 m from an accurate integration of its
+    inputs (scipy's DOP853 from the first sample, measured by a review); 8 sub-steps: ~0."""
+    from fishexp import build
+    from fishexp.config import load_spec
+    from fishexp.planning import solve
+    from fishexp.planning.solution import integration_error
+
+    errors = []
+    for substeps in (2, 8):
+        spec = load_spec(experiments / "physical.yaml", [
+            "plan.dt=5", "plan.horizon=60", "plan.max_iterations=5", f"plan.substeps={substeps}"])
+        problem = build.plan_problem(spec)
+        plan = solve(problem, build.plan_options(spec))
+        errors.append(integration_error(problem, plan.z, plan.w))
+    assert errors[0] > 0.05 and errors[1] < 5e-4

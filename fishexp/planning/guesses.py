@@ -41,15 +41,26 @@ def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
     """Constant-turn candidates — inputs ramped to a grid of (thrust, turn) targets inside the
     box (and inside the u box when there is one) — then the zero rates, by priority for the
     multi-start: low thrust first and, per thrust, the tightest turns first (the best plans found
-    spiral around the peak with the turn input bang-bang on its bounds)."""
+    spiral around the peak with the turn input bang-bang on its bounds); second, the tightest
+    turn at the initial state's own thrust.
+
+    Without that second start every start of a short plan stopped swimming near ``alpha_a``'s
+    lower bound, where thrust (~ ``alpha_a^2``) has almost no gradient: a fish that starts toward
+    a wall coasted into the corner (physical.yaml, T = 60 s from (0.35, 0.35) heading -2.3 rad:
+    J 7.78 and 0.5 m of path; with it 1.20). Over eleven short plans (physical.yaml T = 60 s from
+    six start states, paper.yaml from four, smoke.yaml) it changed two: that one, and one 12%
+    worse (0.1124 against 0.1002); paper.yaml's plan is the same. Alternating the own and the
+    lowest thrust over all turns did better on four of the eleven (paper.yaml J 0.01283 against
+    0.01347) but made paper.yaml's plan 1.23x slower (67 iterations against 47)."""
     box, m = problem.box, problem.barrier_margin
     lo, hi = box.lo + 2 * m * (box.hi - box.lo), box.hi - 2 * m * (box.hi - box.lo)
     ti, fi = TURN_INDEX[problem.inputs], THRUST_INDEX[problem.inputs]
     cands = []
     turns = [lo[ti] + f * (hi[ti] - lo[ti]) for f in (0.0, 1.0, 0.15, 0.85, 0.3, 0.7, 0.5)]
     p0 = problem.z0[6:8]
-    thrusts = sorted({float(np.clip(p0[fi], lo[fi], hi[fi])), *(
-        lo[fi] + f * (hi[fi] - lo[fi]) for f in (0.0, 0.02, 0.1, 0.3))})
+    own = float(np.clip(p0[fi], lo[fi], hi[fi]))
+    thrusts = sorted({own, *(lo[fi] + f * (hi[fi] - lo[fi]) for f in (0.0, 0.02, 0.1, 0.3))})
+    own_first = 0
     for th in thrusts:
         for tu in turns:
             target = np.empty(2)
@@ -60,6 +71,9 @@ def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
                     pad = m * (b.u_hi - b.u_lo)
                     target = np.clip(into_u_box(target, b.u_lo + pad, b.u_hi - pad), lo, hi)
             cands.append(ramp_rates(problem, target))
+            if th == own and tu == turns[0]:
+                own_first = len(cands) - 1
+    cands.insert(1, cands.pop(own_first))
     cands.append(np.zeros((problem.n_intervals, 2)))
     return cands
 

@@ -68,5 +68,20 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
         "max_rate_violation": problem.box.rate_violation(w),
         "max_domain_violation": float(dom.max(initial=0.0)),
         "path_length_m": float(np.sum(np.hypot(np.diff(X), np.diff(Y)))),
+        "integration_error_m": integration_error(problem, z, w),
         **solution.info,
     }
+
+
+def integration_error(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> float:
+    """Largest position difference (m) between the plan and its re-integration from the first
+    sample with twice the RK4 sub-steps: the plan's own integration error, what an accurate ODE
+    solver re-integrating plan.csv would find (``inf`` when the finer one diverges)."""
+    from fishexp.planning.dynamics import horizon
+
+    hz, _ = horizon(problem.model, problem.inputs, problem.dt, 2 * problem.substeps,
+                    problem.n_intervals, False)
+    with np.errstate(all="ignore"):
+        fine = hz.rollout(z[0], w)
+        err = np.hypot(fine[:, 3] - z[:, 3], fine[:, 4] - z[:, 4])
+    return float(err.max()) if np.all(np.isfinite(err)) else float("inf")

@@ -270,3 +270,19 @@ def test_a_descent_from_a_non_finite_trajectory_ends_with_a_planning_error() -> 
     run.iterate()
     assert run.done is not None and isinstance(run.error, PlanningError)
     assert "non-finite" in str(run.error) and not np.isfinite(run.objective)
+
+
+def test_a_short_plan_that_starts_toward_a_wall_keeps_swimming() -> None:
+    """Every multi-start began at the lowest thrust, where thrust (~ alpha_a^2) has almost no
+    gradient: the fish stopped swimming and coasted into the corner (J 7.78, 0.5 m of path)."""
+    from fishexp import build
+    from fishexp.config import load_spec
+    from tests.helpers import REPO
+
+    spec = load_spec(REPO / "experiments" / "physical.yaml", [
+        "plan.horizon=60", "plan.max_iterations=20", "plan.initial_state.X=0.35",
+        "plan.initial_state.Y=0.35", "plan.initial_state.psi=-2.3"])
+    problem = build.plan_problem(spec)
+    result = solve(problem, build.plan_options(spec))
+    m = plan_metrics(problem, result)
+    assert m["objective"] < 2.0 and m["path_length_m"] > 2.0 and m["max_domain_violation"] == 0
