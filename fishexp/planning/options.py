@@ -137,7 +137,11 @@ class RiccatiOptions:
         scale) or ``"paper"`` (``Q = dt I``, ``R = dt R_control``: the original).
     saturate
         Saturate rates in the projection (off: the metric ignores the bounds, a saturated
-        projection would leave the direction; the barrier keeps them).
+        projection would leave the direction; the barrier keeps them, and the plan ends with one
+        saturated projection when it crossed them, ``pto._into_boxes``). Measured with it on:
+        physical.yaml T = 60 s J 0.0126 against 0.0663 (100 iterations), mixture.yaml 0.00258
+        against 0.00281, but physical.yaml in 500 iterations 0.001062 against 0.000929 (1.39x
+        newton against 1.21x), paper.yaml the same.
     input_weight, rate_weight, state_floor
         Box-normalised weights on the inputs, the rates and (a floor) velocities and heading,
         relative to the ergodic curvature of a sample moved by ``min(L1, L2)``;

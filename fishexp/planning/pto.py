@@ -92,11 +92,15 @@ class _Context:
         if self.structured or self.scaled:  # their Riccati sweeps, compiled once per machine
             self.compile_time_s += structured.prepare(n, options.jit)
 
+    @property
+    def saturates(self) -> bool:
+        """Whether the projection saturates inputs and rates (else only the barrier holds them)."""
+        return self.newton or (self.scaled and self.options.riccati.saturate)
+
     def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # The paper's metric ignores the bounds, so its steps cross them by a lot and a
         # saturated projection would no longer follow the direction: barrier only there.
-        saturate = self.newton or (self.scaled and self.options.riccati.saturate)
-        return self.hz.project(self.problem.z0, alpha, mu, K, self.limits if saturate else None)
+        return self.hz.project(self.problem.z0, alpha, mu, K, self.limits if self.saturates else None)
 
 
 class _Run:
@@ -313,6 +317,25 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     return _polish(ctx, runs[0], callback, t0, build_time, None)
 
 
+def _into_boxes(ctx: _Context, run: _Run) -> None:
+    """A descent whose projection does not saturate (riccati) ends with one saturated projection
+    of its plan (LQR feedback along it), recorded as a last iteration: the barrier alone let
+    inputs cross their box (physical.yaml, T = 60 s: alpha_a 1.069 deg against the 1.2 deg bound,
+    2.3e-3 rad). A plan already inside stays as it is."""
+    problem = ctx.problem
+    box = problem.box
+    if box.box_violation(run.z[:, 6:8]) == 0.0 and box.rate_violation(run.w) == 0.0:
+        return
+    A, B = ctx.hz.linearize(run.z, run.w)
+    K = lqr_gains(A, B, ctx.Qp, ctx.Rp, ctx.options.jit)
+    z, w = ctx.hz.project(problem.z0, run.z, run.w, K, ctx.limits)
+    parts = objective_parts(problem, z, w)
+    if not np.isfinite(parts.objective):
+        return
+    run.z, run.w, run.parts = z, w, parts
+    run.history.append(_record(len(run.history), parts, 1.0, float("nan")))
+
+
 def _polish(
     ctx: _Context, run: _Run, callback: Callback | None, t0: float, build_time: float,
     found: search.SearchReport | None,
@@ -339,6 +362,9 @@ def _polish(
         run.iterate()
         report()
     message = run.done or f"maximum iterations ({options.max_iterations}) reached"
+    if run.error is None and not ctx.saturates:
+        _into_boxes(ctx, run)
+        report()
     solution = PlanSolution(
         t=problem.t, z=run.z, w=run.w, history=run.history, converged=run.converged,
         message=message, solve_time_s=time.perf_counter() - t0, build_time_s=build_time,

@@ -286,3 +286,20 @@ def test_a_short_plan_that_starts_toward_a_wall_keeps_swimming() -> None:
     result = solve(problem, build.plan_options(spec))
     m = plan_metrics(problem, result)
     assert m["objective"] < 2.0 and m["path_length_m"] > 2.0 and m["max_domain_violation"] == 0
+
+
+def test_a_riccati_plan_ends_inside_its_boxes() -> None:
+    """The scaled riccati metric's projection does not saturate; its barrier let alpha_a reach
+    1.069 deg against the 1.2 deg bound. The plan ends with a saturated projection."""
+    from fishexp import build
+    from fishexp.config import load_spec
+    from tests.helpers import REPO
+
+    spec = load_spec(REPO / "experiments" / "physical.yaml", [
+        "plan.descent=riccati", "plan.horizon=60", "plan.max_iterations=20"])
+    problem = build.plan_problem(spec)
+    result = solve(problem, build.plan_options(spec))
+    m = plan_metrics(problem, result)
+    assert m["max_input_violation"] == m["max_rate_violation"] == 0.0
+    assert result.history[-1]["objective"] == result.objective == objective_parts(
+        problem, result.z, result.w).objective
