@@ -24,6 +24,7 @@ import numpy as np
 from fishexp import build, interrupts
 from fishexp.config import ExperimentSpec, dump_spec
 from fishexp.config.base import divides
+from fishexp.config.track import MAX_ROWS
 from fishexp.errors import ComputationError, InputError
 from fishexp.results import ExploreResult, PlanResult, TrackResult
 from fishexp.rundir import RunDirectory, atomic_write_text, read_json, read_run_status
@@ -197,7 +198,9 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
     # Scored over the plan's [0, T] (SPEC §5): past T the reference is the plan's continuation.
     metrics = tr.track_metrics(tracking.problem, solution, basis, phi,
                                score_until=float(plan.data["t"][-1]))
-    metrics.update(build_time_s=solution.build_time_s, compile_time_s=solution.compile_time_s)
+    # The RK4 sub-steps the NMPC predicted with (track.substeps: null picks the fewest stable).
+    metrics.update(build_time_s=solution.build_time_s, compile_time_s=solution.compile_time_s,
+                   substeps=int(tracking.problem.substeps))
     return TrackResult.from_solution(solution, metrics, plan, spec)
 
 
@@ -459,6 +462,9 @@ def simulate_run(spec: ExperimentSpec, out: Path | None, argv: list[str], alpha0
         raise InputError(f"--duration {duration} / --dt {dt}: need 0 < dt <= duration")
     if not divides(dt, duration):  # as in the spec files: no silently shorter run
         raise InputError(f"--duration {duration} / --dt {dt}: the duration is not a multiple of dt")
+    if duration / dt > MAX_ROWS:  # (a MemoryError, exit 1, at 1e9 s)
+        raise InputError(f"--duration {duration:g} / --dt {dt:g}: {duration / dt:.3g} steps, at most "
+                         f"{MAX_ROWS:.0e}")
     model = build.plant_model(spec)
     x0 = np.array([0.0, 0.0, 0.0, s.X, s.Y, s.psi])
     run = open_run(spec, out)

@@ -323,3 +323,13 @@ def test_show_says_when_an_ok_run_has_lost_its_metrics(experiments: Path, tmp_pa
     (out / "metrics.json").unlink()
     shown = runner.invoke(app, ["show", str(out)])
     assert shown.exit_code == 0 and f"no metrics: {out / 'metrics.json'} is missing" in shown.stdout
+
+
+def test_a_duration_too_long_to_hold_is_bad_input(experiments: Path, tmp_path: Path) -> None:
+    spec = str(experiments / "physical.yaml")
+    result = runner.invoke(app, ["simulate", spec, "--duration", "1e9", "--out", str(tmp_path / "s")])
+    assert result.exit_code == 2
+    assert "--duration 1e+09 / --dt 0.05: 2e+10 steps, at most 2e+06" in result.stderr
+    result = runner.invoke(app, ["validate", spec, "--set", "track.duration=1e6"])
+    assert result.exit_code == 2 and "track.duration: 1e+06 s is 2e+07 plant steps" in result.stderr
+    assert not (tmp_path / "s").exists()

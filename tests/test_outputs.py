@@ -111,7 +111,7 @@ def test_track_csv_is_a_true_plant_trajectory(run_dir) -> None:
 
 def test_track_metrics_recomputed_from_track_csv(run_dir) -> None:
     """The error metrics are scored over the plan's [0, T] (SPEC §5), whatever the duration."""
-    out, _ = run_dir
+    out, spec = run_dir
     tr = read_csv(out / "track.csv")
     T = read_csv(out / "plan.csv")["t"][-1]
     m = json.loads((out / "metrics.json").read_text())["track"]
@@ -124,6 +124,9 @@ def test_track_metrics_recomputed_from_track_csv(run_dir) -> None:
     assert m["rmse_position_late"] == pytest.approx(math.sqrt(np.mean(e[late] ** 2)), rel=1e-9)
     assert m["final_position_error"] == pytest.approx(e[-1], rel=1e-9)
     assert m["solver_failures"] == 0
+    if spec.track.substeps is not None:  # else the fewest stable: recorded, at least 1
+        assert m["substeps"] == spec.track.substeps
+    assert m["substeps"] >= 1
 
 
 def test_applied_inputs_inside_box_and_rate_limits(run_dir) -> None:

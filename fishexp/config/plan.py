@@ -36,7 +36,9 @@ class PlanSpec(Spec):
     barrier_weight: float = Field(1000.0, ge=0, description="weight of the box, rate and domain barrier")
     domain_barrier: bool = Field(True, description="penalise leaving the domain (the basis is blind to it)")
     initial_state: InitialStateSpec = Field(default_factory=InitialStateSpec)
-    max_iterations: int = Field(100, ge=1, description="iteration limit")
+    max_iterations: int = Field(100, ge=1, description=(
+        "iteration limit of pto (and of the pto plan direct starts from); direct's IPOPT gets "
+        "max(500, 10 x this): an interior point method needs more iterations than pto"))
     tolerance: float = Field(1e-6, gt=0, description="stop when |directional derivative| falls below")
     input_margin: float = Field(
         0.0, ge=0, lt=0.5, description="fraction of each input box width the plan leaves free on both sides "

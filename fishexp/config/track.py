@@ -20,6 +20,9 @@ from fishexp.config.base import (
 )
 from fishexp.config.physics import ParamsSpec
 
+#: The most plant steps a closed loop (or ``fishexp simulate``) writes: ~0.2 GB of columns.
+MAX_ROWS = 2_000_000
+
 
 class OffsetSpec(Spec):
     X: float = Field(0.0, description="[m]")
@@ -181,4 +184,7 @@ class TrackSpec(Spec):
             # (the closed loop would silently run a rounded duration, or no step at all)
             raise at_path("duration", f"{self.duration} is not a multiple of the plant step "
                           f"track.sim_dt = {sim_dt:g}")
+        if self.duration is not None and self.duration / sim_dt > MAX_ROWS:
+            raise at_path("duration", f"{self.duration:g} s is {self.duration / sim_dt:.3g} plant steps of "
+                          f"track.sim_dt = {sim_dt:g} s (at most {MAX_ROWS:.0e} rows in track.csv)")
         return self
