@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from fishexp import config, pipeline
+from fishexp import checks, config, pipeline
 from fishexp.config import ExperimentSpec
 from fishexp.errors import InputError
 from fishexp.results import ExploreResult, PlanResult, RunData, TrackResult, read_run
@@ -36,6 +36,11 @@ def load_spec(path: str | Path | Mapping[str, Any],
             raise TypeError(f"fishexp.load_spec: overrides are 'key.path=VALUE' strings, got "
                             f"{type(item).__name__} {item!r}")
     if isinstance(path, Mapping):
+        from fishexp.config.loading import is_sweep_file
+
+        if is_sweep_file(dict(path)):
+            raise InputError("<spec mapping>: a sweep's mapping (base, grid, zip), not an experiment spec: "
+                             "write it to a file and run it with fishexp sweep")
         data, touched = config.apply_overrides(copy.deepcopy(dict(path)), items)
         return config.validate_data(data, "<spec mapping>", overridden=touched)
     if not isinstance(path, str | Path):
@@ -74,7 +79,7 @@ def track(spec: ExperimentSpec, plan: PlanResult,
         raise TypeError(f"track needs the PlanResult of fishexp.plan() or fishexp.read_run(...).plan, "
                         f"got {type(plan).__name__}")
     if plan.spec is not None:  # as fishexp track --plan: a plan of another problem is refused
-        differ = pipeline.plan_differences(plan.spec, spec)
+        differ = checks.plan_differences(plan.spec, spec)
         if differ is not None:
             raise InputError(f"{_source(spec)}: the plan was made with other settings than this spec: "
                              f"{differ}; track it with its own spec (plan.spec) or the same values")

@@ -21,7 +21,7 @@ from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 
-from fishexp import build, interrupts
+from fishexp import build, checks, interrupts
 from fishexp.config import ExperimentSpec, dump_spec
 from fishexp.config.base import divides
 from fishexp.config.track import MAX_ROWS
@@ -98,35 +98,11 @@ def _plan(spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult
         if not solution.converged:
             hooks.warn(f"the plan did not converge within {spec.plan.max_iterations} iterations "
                        f"({solution.message}); written with converged: false")
-        for problem in plan_problems(spec, result.metrics):
+        for problem in checks.plan_problems(spec, result.metrics):
             hooks.warn(problem)
     return result
 
 
-#: A plan whose re-integration moves it by more than this (m) is warned about: the check of
-#: SPEC §7 re-integrates plan.csv with an accurate ODE solver, within 0.5 mm. (The fish is open-loop
-#: unstable: explore.yaml's 90 s plan, 4e-7 m off per sample, drifts 2.2 mm from its first sample.)
-INTEGRATION_WARNING_M = 5e-4
-
-
-def plan_problems(spec: ExperimentSpec, metrics: dict[str, Any]) -> list[str]:
-    """What is wrong with a plan that the planner returned anyway: outside its boxes or the
-    domain (pto keeps those by a barrier), or integrated too coarsely for its model."""
-    out = []
-    L = max(spec.domain.size)
-    if metrics.get("max_domain_violation", 0.0) > 1e-6 * L:
-        out.append(f"the plan leaves the domain by {metrics['max_domain_violation']:.3g} m (the planner's "
-                   "barrier could not keep it in from this start: see plan.csv)")
-    for key, what in (("max_input_violation", "input box"), ("max_rate_violation", "rate box"),
-                      ("max_u_box_violation", "u box (eq. 45)")):
-        if metrics.get(key, 0.0) > 1e-6:
-            out.append(f"the plan leaves its {what} by {metrics[key]:.3g} ({key})")
-    err = metrics.get("integration_error_m", 0.0)
-    if not err <= INTEGRATION_WARNING_M:  # (inf and NaN too)
-        out.append(f"the plan's RK4 steps are coarse for this model (plan.substeps = {spec.plan.substeps} "
-                   f"per dt = {spec.plan.dt:g} s): its inputs integrated finely drift from it by up to "
-                   f"{err * 1e3:.3g} mm (integration_error_m); raise plan.substeps")
-    return out
 
 
 @_interruptible
@@ -322,8 +298,6 @@ def read_plan_dir(plan_dir: Path, spec: ExperimentSpec | None = None) -> PlanRes
     return result
 
 
-#: The sections whose differing keys a refusal lists (what may change the plan).
-_PLAN_SECTIONS = ("model", "domain", "pdf", "constraints", "plan")
 
 
 def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
@@ -340,27 +314,13 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
     except InputError as exc:
         return (f"--plan {plan_dir}: cannot check that the plan matches this spec ({exc.problems[0]}); "
                 "tracking it as it is")
-    differ = plan_differences(theirs, spec)
+    differ = checks.plan_differences(theirs, spec)
     if differ is None:
         return None
     raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {differ}; "
                      f"track it with its own {config} (or --set the same values)")
 
 
-def plan_differences(theirs: ExperimentSpec, spec: ExperimentSpec) -> str | None:
-    """``None`` when a plan made for ``theirs`` is the one ``spec`` would make
-    (:func:`fishexp.build.plans_alike`); else the first differing keys, ``key (a there, b here)``."""
-    from fishexp.config.overrides import flatten_dotted
-
-    if build.plans_alike(theirs, spec):
-        return None
-    ra, rb = theirs.resolved(), spec.resolved()
-    a = flatten_dotted({k: ra[k] for k in _PLAN_SECTIONS})
-    b = flatten_dotted({k: rb[k] for k in _PLAN_SECTIONS})
-    differ = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)] or ["(the planning problem)"]
-    shown = ", ".join(f"{k} ({a.get(k)!r} there, {b.get(k)!r} here)" if k in a or k in b else k
-                      for k in differ[:3])
-    return shown + (f" and {len(differ) - 3} more" if len(differ) > 3 else "")
 
 
 @_interruptible

@@ -69,8 +69,9 @@ def pdf_surface_figure(xg: np.ndarray, yg: np.ndarray, density: np.ndarray) -> A
     ax = fig.add_subplot(projection="3d")
     # At most ~80 facets per side, each drawn (rcount/ccount): matplotlib's own resampling of the
     # fine contour grid, antialiased, drew moire rings on the slopes.
-    sx, sy = max(1, len(xg) // 80), max(1, len(yg) // 80)
-    xg, yg, density = xg[::sx], yg[::sy], density[::sy, ::sx]
+    ix = np.unique(np.linspace(0, len(xg) - 1, min(len(xg), 81)).round().astype(int))
+    iy = np.unique(np.linspace(0, len(yg) - 1, min(len(yg), 81)).round().astype(int))
+    xg, yg, density = xg[ix], yg[iy], density[np.ix_(iy, ix)]  # (the grid's edges kept)
     gx, gy = np.meshgrid(xg, yg)
     ax.plot_surface(gx, gy, density, cmap="viridis", linewidth=0, antialiased=False,
                     rcount=len(yg), ccount=len(xg))

@@ -118,8 +118,8 @@ def test_the_user_is_told_before_the_explorations_nmpc_compiles(experiments: Pat
 
 
 def test_a_plan_outside_its_domain_or_integrated_coarsely_is_warned_about(experiments: Path) -> None:
+    from fishexp.checks import plan_problems
     from fishexp.config import load_spec
-    from fishexp.pipeline import plan_problems
 
     spec = load_spec(experiments / "physical.yaml")
     assert plan_problems(spec, {"max_domain_violation": 0.0, "integration_error_m": 2e-6}) == []
@@ -131,18 +131,20 @@ def test_a_plan_outside_its_domain_or_integrated_coarsely_is_warned_about(experi
 
 
 def test_the_integration_error_of_a_plan_is_what_an_accurate_solver_finds(experiments: Path) -> None:
-    """dt = 5 s with 2 RK4 sub-steps: the plan drifts ~0.46 m from an accurate integration of its
-    inputs (scipy's DOP853 from the first sample, measured by a review); 8 sub-steps: ~0."""
+    """dt = 5 s with 2 RK4 sub-steps: one interval of the plan ends ~0.2-0.5 m from an accurate
+    integration of its inputs (a review's scipy DOP853, row by row); 8 sub-steps: ~0. The drift
+    from the first sample is reported beside it."""
     from fishexp import build
     from fishexp.config import load_spec
     from fishexp.planning import solve
-    from fishexp.planning.solution import integration_error
+    from fishexp.planning.solution import integration_errors
 
-    errors = []
+    found = []
     for substeps in (2, 8):
         spec = load_spec(experiments / "physical.yaml", [
             "plan.dt=5", "plan.horizon=60", "plan.max_iterations=5", f"plan.substeps={substeps}"])
         problem = build.plan_problem(spec)
         plan = solve(problem, build.plan_options(spec))
-        errors.append(integration_error(problem, plan.z, plan.w))
-    assert errors[0] > 0.05 and errors[1] < 5e-4
+        found.append(integration_errors(problem, plan.z, plan.w))
+    assert found[0]["integration_error_m"] > 0.05 and found[1]["integration_error_m"] < 5e-5
+    assert all(np.isfinite(f["integration_drift_m"]) for f in found)

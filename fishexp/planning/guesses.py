@@ -73,7 +73,8 @@ def candidate_rates(problem: PlanProblem) -> list[np.ndarray]:
             cands.append(ramp_rates(problem, target))
             if th == own and tu == turns[0]:
                 own_first = len(cands) - 1
-    cands.insert(1, cands.pop(own_first))
+    if own_first > 1:  # (the own thrust is the lowest: already first)
+        cands.insert(1, cands.pop(own_first))
     cands.append(np.zeros((problem.n_intervals, 2)))
     return cands
 

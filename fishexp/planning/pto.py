@@ -319,9 +319,11 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
 
 def _into_boxes(ctx: _Context, run: _Run) -> None:
     """A descent whose projection does not saturate (riccati) ends with one saturated projection
-    of its plan (LQR feedback along it), recorded as a last iteration: the barrier alone let
-    inputs cross their box (physical.yaml, T = 60 s: alpha_a 1.069 deg against the 1.2 deg bound,
-    2.3e-3 rad). A plan already inside stays as it is."""
+    of its plan (LQR feedback along it): the barrier alone let inputs cross their box
+    (physical.yaml, T = 60 s: alpha_a 1.069 deg against the 1.2 deg bound, 2.3e-3 rad). The last
+    history entry then holds the projected plan's values (not an iteration of its own: the
+    count stays within ``max_iterations``). Kept only when finite and no further outside the
+    domain; a plan already inside its boxes stays as it is."""
     problem = ctx.problem
     box = problem.box
     if box.box_violation(run.z[:, 6:8]) == 0.0 and box.rate_violation(run.w) == 0.0:
@@ -330,10 +332,17 @@ def _into_boxes(ctx: _Context, run: _Run) -> None:
     K = lqr_gains(A, B, ctx.Qp, ctx.Rp, ctx.options.jit)
     z, w = ctx.hz.project(problem.z0, run.z, run.w, K, ctx.limits)
     parts = objective_parts(problem, z, w)
-    if not np.isfinite(parts.objective):
+    if not (np.isfinite(parts.objective) and _domain_excess(problem, z) <= _domain_excess(problem, run.z)):
         return
     run.z, run.w, run.parts = z, w, parts
-    run.history.append(_record(len(run.history), parts, 1.0, float("nan")))
+    last = run.history[-1]
+    run.history[-1] = _record(int(last["iteration"]), parts, last["step"], last["dir_derivative"])
+
+
+def _domain_excess(problem: PlanProblem, z: np.ndarray) -> float:
+    L1, L2 = problem.domain
+    X, Y = z[:, 3], z[:, 4]
+    return float(np.max(np.maximum.reduce([-X, X - L1, -Y, Y - L2, np.zeros_like(X)])))
 
 
 def _polish(
@@ -364,7 +373,6 @@ def _polish(
     message = run.done or f"maximum iterations ({options.max_iterations}) reached"
     if run.error is None and not ctx.saturates:
         _into_boxes(ctx, run)
-        report()
     solution = PlanSolution(
         t=problem.t, z=run.z, w=run.w, history=run.history, converged=run.converged,
         message=message, solve_time_s=time.perf_counter() - t0, build_time_s=build_time,

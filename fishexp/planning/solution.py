@@ -68,20 +68,33 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
         "max_rate_violation": problem.box.rate_violation(w),
         "max_domain_violation": float(dom.max(initial=0.0)),
         "path_length_m": float(np.sum(np.hypot(np.diff(X), np.diff(Y)))),
-        "integration_error_m": integration_error(problem, z, w),
+        **integration_errors(problem, z, w),
         **solution.info,
     }
 
 
-def integration_error(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> float:
-    """Largest position difference (m) between the plan and its re-integration from the first
-    sample with twice the RK4 sub-steps: the plan's own integration error, what an accurate ODE
-    solver re-integrating plan.csv would find (``inf`` when the finer one diverges)."""
+def integration_errors(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> dict[str, float]:
+    """How exactly the plan's RK4 steps integrate the model, against RK4 with twice the sub-steps
+    (the coarse step's error is 16/15 of the difference for a fourth-order method):
+
+    ``integration_error_m``
+        the largest position error of one interval, each re-integrated from its own sample (what
+        re-integrating plan.csv row by row with an accurate ODE solver finds);
+    ``integration_drift_m``
+        the largest position difference of the whole plan re-integrated from its first sample
+        (the fish is open-loop unstable: explore.yaml's 90 s plan, 4e-7 m per interval, drifts
+        2.2 mm).
+
+    ``inf`` when the finer integration diverges."""
     from fishexp.planning.dynamics import horizon
 
     hz, _ = horizon(problem.model, problem.inputs, problem.dt, 2 * problem.substeps,
                     problem.n_intervals, False)
     with np.errstate(all="ignore"):
+        step = np.asarray(hz.F.map(problem.n_intervals)(z[:-1].T, w.T)).T
+        local = np.hypot(step[:, 3] - z[1:, 3], step[:, 4] - z[1:, 4]) * (16.0 / 15.0)
         fine = hz.rollout(z[0], w)
-        err = np.hypot(fine[:, 3] - z[:, 3], fine[:, 4] - z[:, 4])
-    return float(err.max()) if np.all(np.isfinite(err)) else float("inf")
+        drift = np.hypot(fine[:, 3] - z[:, 3], fine[:, 4] - z[:, 4])
+    inf = float("inf")
+    return {"integration_error_m": float(local.max()) if np.all(np.isfinite(local)) else inf,
+            "integration_drift_m": float(drift.max()) if np.all(np.isfinite(drift)) else inf}

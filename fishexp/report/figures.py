@@ -168,9 +168,22 @@ def _explore_metrics(run_dir: Path) -> dict[str, Any]:
 #: The metrics a sweep figure shows, when present.
 #: Sweep metrics where more is better (the report marks their highest value); lower for the rest.
 HIGHER_IS_BETTER = frozenset({"explore.readings_near_hotspot", "explore.realtime_factor"})
-#: Swept keys that change what a metric measures: no case is "best" at it then (J = q E + effort
-#: + barrier: a smaller weight gives a smaller J, not a better plan).
-REDEFINED_BY = {"plan.objective": ("plan.ergodic_weight", "plan.control_weight", "plan.barrier_weight")}
+#: Swept keys (and the keys under them) that change what a metric measures: no case is "best" at
+#: it then (J = q E + effort + barrier: a smaller weight gives a smaller J, not a better plan; E
+#: over fewer harmonics or against another target is another number).
+_TARGET = ("plan.harmonics", "pdf", "domain")
+REDEFINED_BY = {
+    "plan.objective": ("plan.ergodic_weight", "plan.control_weight", "plan.barrier_weight", *_TARGET),
+    "plan.ergodic_metric": _TARGET,
+    "track.ergodic_metric": _TARGET,
+}
+
+
+def redefining(metric: str, swept: list[str]) -> list[str]:
+    """The swept keys that change what ``metric`` measures (a key or one under it, e.g.
+    ``pdf.components.0.weight`` under ``pdf``)."""
+    roots = REDEFINED_BY.get(metric, ())
+    return [k for k in swept if any(k == r or k.startswith(r + ".") for r in roots)]
 SWEEP_METRICS = ("plan.ergodic_metric", "plan.objective", "plan.solve_time_s", "track.rmse_position",
                  "track.rmse_position_late", "track.solve_time_median_s", "track.ergodic_metric",
                  "explore.time_to_localize_s", "explore.readings_near_hotspot",

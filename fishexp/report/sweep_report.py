@@ -10,7 +10,7 @@ import yaml
 
 from fishexp.csvio import read_csv
 from fishexp.report import html as h
-from fishexp.report.figures import HIGHER_IS_BETTER, REDEFINED_BY, SWEEP_METRICS
+from fishexp.report.figures import HIGHER_IS_BETTER, SWEEP_METRICS, redefining
 from fishexp.report.formatting import format_value
 from fishexp.rundir import atomic_write_text
 
@@ -34,7 +34,7 @@ def sweep_report_html(sweep_dir: Path) -> str:
     # The best ok value of each metric is marked (every case that ties with it), lowest or
     # highest as the metric reads.
     best: dict[str, set[int]] = {}
-    unranked = [m for m in metrics if set(REDEFINED_BY.get(m, ())) & set(swept)]
+    unranked = [m for m in metrics if redefining(m, swept)]
     for m in metrics:
         if m in unranked:
             continue
@@ -57,8 +57,8 @@ def sweep_report_html(sweep_dir: Path) -> str:
     higher = ", ".join(sorted(m for m in HIGHER_IS_BETTER if m in metrics))
     body.append("<p>&#9733; marks the best value of a metric among the cases that ran ok: "
                 + (f"the highest for {higher}, the lowest for the others" if higher else "the lowest")
-                + "." + "".join(f" No {m} is marked: the sweep changes its weights "
-                                f"({', '.join(k for k in REDEFINED_BY[m] if k in swept)})." for m in unranked)
+                + "." + "".join(f" No {m} is marked: the sweep changes what it measures "
+                                f"({', '.join(redefining(m, swept))})." for m in unranked)
                 + "</p>")
     body.append(h.table([c for c in header if c in ("case", "status", "report", *metrics) or c in summary],
                         rows, raw=True))

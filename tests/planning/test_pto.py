@@ -301,5 +301,6 @@ def test_a_riccati_plan_ends_inside_its_boxes() -> None:
     result = solve(problem, build.plan_options(spec))
     m = plan_metrics(problem, result)
     assert m["max_input_violation"] == m["max_rate_violation"] == 0.0
+    assert m["iterations"] <= 20 and m["max_domain_violation"] == 0.0
     assert result.history[-1]["objective"] == result.objective == objective_parts(
         problem, result.z, result.w).objective

@@ -179,7 +179,12 @@ def test_the_sweep_page_marks_no_best_objective_when_its_weights_are_swept(tmp_p
     page = sweep_report_html(tmp_path)
     rows = re.findall(r"<tr>(.*?)</tr>", page, re.S)[1:3]
     assert [re.findall(r"<strong>([^<]*) &#9733;</strong>", r) for r in rows] == [[], ["0.0033"]]
-    assert "No plan.objective is marked: the sweep changes its weights (plan.ergodic_weight)." in page
+    assert "No plan.objective is marked: the sweep changes what it measures (plan.ergodic_weight)." in page
+    from fishexp.report.figures import redefining
+
+    assert redefining("plan.ergodic_metric", ["plan.harmonics", "plan.dt"]) == ["plan.harmonics"]
+    swept = ["plan.control_weight.0", "pdf.components.0.weight", "track.solver"]
+    assert redefining("plan.objective", swept) == swept[:2]
 
 
 def test_a_sweep_report_links_every_case(tmp_path: Path) -> None:
