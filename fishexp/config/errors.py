@@ -119,6 +119,11 @@ def _mapped(err: Any, data: Mapping[str, Any]) -> tuple[list[str], Any, str | No
                 tag = None
         elif isinstance(part, str) and tag is None and _TYPE_TAG.match(part):
             tag = part  # (other skipped parts: a discriminated union's tag, a filled-in default)
+        elif node is data and not path and isinstance(part, str):
+            # A section the file leaves out (filled in by default): still its key, so that a
+            # cross-section rule inside it reads `track.duration`, not `duration`.
+            path.append(key)
+            node = {}
     return path, node, tag
 
 

@@ -298,3 +298,10 @@ def test_a_spec_prints_as_one_short_line(tmp_path: Path) -> None:
     text = repr(spec)
     assert "\n" not in text and len(text) < 200 and text.startswith("ExperimentSpec(name='t', model=")
     assert "T=4 s" in text and "K=6" in text and str(spec) == text
+
+
+def test_a_rule_inside_a_section_the_file_leaves_out_names_the_section(tmp_path: Path) -> None:
+    # track.duration defaults to plan.horizon: 1e6 s is too many plant steps for track.csv.
+    path = write(tmp_path, "name: t\nplan: {horizon: 1.0e+6, dt: 10}\n")
+    (only,) = problems(path)
+    assert only.startswith(f"{path}:1: track.duration: 1e+06 s is 2e+07 plant steps")
