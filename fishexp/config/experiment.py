@@ -13,7 +13,7 @@ from fishexp.config.base import Spec, at_path, divides, raise_all
 from fishexp.config.explore import EstimateSpec, ExploreSpec, FieldSpec, SensorSpec, TargetSpec
 from fishexp.config.physics import ConstraintsSpec, DomainSpec, GaussianSpec, ModelSpec, PdfSpec
 from fishexp.config.plan import PlanSpec
-from fishexp.config.track import TrackSpec
+from fishexp.config.track import PLANT_STEPS_PER_DELTA, TrackSpec
 
 
 class ReportSpec(Spec):
@@ -76,7 +76,7 @@ class ExperimentSpec(Spec):
         if track.get("control_horizon") is None and number(tp) and tp > 0:
             track["control_horizon"] = tp
         if track.get("sim_dt") is None and number(delta) and delta > 0:
-            track["sim_dt"] = delta / 20
+            track["sim_dt"] = delta / PLANT_STEPS_PER_DELTA
         if track.get("duration") is None and number(horizon) and horizon > 0:
             track["duration"] = horizon
         data["track"] = track
@@ -156,7 +156,7 @@ class ExperimentSpec(Spec):
             if not divides(delta, value):
                 found.append(at_path(f"explore.{key}",
                                      f"{value} is not a multiple of track.sample_time = {delta}"))
-        sim_dt = self.track.sim_dt or self.track.sample_time / 20
+        sim_dt = self.track.plant_step
         if not divides(sim_dt, self.sensor.period):
             found.append(at_path("sensor.period",
                                  f"{self.sensor.period} is not a multiple of track.sim_dt = {sim_dt}"))

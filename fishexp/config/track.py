@@ -22,6 +22,8 @@ from fishexp.config.physics import ParamsSpec
 
 #: The most plant steps a closed loop (or ``fishexp simulate``) writes: ~0.2 GB of columns.
 MAX_ROWS = 2_000_000
+#: ``track.sim_dt`` by default: the control period over this many plant RK4 steps.
+PLANT_STEPS_PER_DELTA = 20
 
 
 class OffsetSpec(Spec):
@@ -140,7 +142,8 @@ class TrackSpec(Spec):
     R: Weight2 = Field(0.001, description="weight of u = (u1, u2) (eq. 43): scalar or diagonal")
     solver: Literal["ipopt", "fatrop", "rti"] = Field("ipopt", description="NMPC solver")
     jit: bool = Field(False, description="compile the solver with gcc (cached on disk)")
-    sim_dt: float | None = Field(None, gt=0, description="plant RK4 step [s]; default delta/20")
+    sim_dt: float | None = Field(None, gt=0,
+                                 description=f"plant RK4 step [s]; default delta/{PLANT_STEPS_PER_DELTA}")
     duration: float | None = Field(None, gt=0, description="closed loop [s]; default plan horizon")
     initial_offset: OffsetSpec = Field(default_factory=OffsetSpec)
     mismatch: MismatchSpec = Field(default_factory=MismatchSpec)
@@ -164,6 +167,11 @@ class TrackSpec(Spec):
 
     _q = field_validator("Q", "R")(classmethod(lambda cls, v: non_negative_weights(v)))
 
+    @property
+    def plant_step(self) -> float:
+        """``sim_dt``, or its default when left out."""
+        return self.sim_dt if self.sim_dt is not None else self.sample_time / PLANT_STEPS_PER_DELTA
+
     @model_validator(mode="after")
     def _horizons(self) -> TrackSpec:
         if not divides(self.sample_time, self.horizon) or self.sample_time > self.horizon:
@@ -179,7 +187,7 @@ class TrackSpec(Spec):
         if self.sim_dt is not None and (self.sim_dt > self.sample_time
                                         or not divides(self.sim_dt, self.sample_time)):
             raise at_path("sim_dt", f"{self.sim_dt} does not divide sample_time {self.sample_time}")
-        sim_dt = self.sim_dt or self.sample_time / 20
+        sim_dt = self.plant_step
         if self.duration is not None and not divides(sim_dt, self.duration):
             # (the closed loop would silently run a rounded duration, or no step at all)
             raise at_path("duration", f"{self.duration} is not a multiple of the plant step "

@@ -62,7 +62,7 @@ def _rate_label(inputs: str) -> str:
 def _applied_rates(spec: ExperimentSpec, track: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Changes of the held inputs between control updates divided by delta (the rate limit's
     quantity), one value per control period."""
-    step = max(1, round(spec.track.sample_time / (spec.track.sim_dt or spec.track.sample_time / 20)))
+    step = max(1, round(spec.track.sample_time / spec.track.plant_step))
     cols = ("alpha0", "alpha_a") if spec.track.inputs == "alpha" else ("u1", "u2")
     held = {c: track[c][:-1:step] for c in cols}
     t = track["t"][:-1:step]
