@@ -215,6 +215,13 @@ class ObjectiveParts:
     barrier: float
 
 
+def domain_excess(problem: PlanProblem, z: np.ndarray) -> float:
+    """How far (m) the plan's positions leave the domain at worst; 0 when inside."""
+    L1, L2 = problem.domain
+    X, Y = z[:, 3], z[:, 4]
+    return float(np.maximum.reduce([-X, X - L1, -Y, Y - L2, np.zeros_like(X)]).max(initial=0.0))
+
+
 def objective_parts(problem: PlanProblem, z: np.ndarray, w: np.ndarray) -> ObjectiveParts:
     """The discrete objective of SPEC §4 and its terms (no derivatives); ``inf`` for a
     non-finite trajectory (a diverged trial step), so a line search simply rejects it."""

@@ -48,6 +48,7 @@ from fishexp.planning.problem import (
     PlanProblem,
     check_finite,
     derivatives,
+    domain_excess,
     objective_parts,
 )
 from fishexp.planning.qp import constrained_direction, pd_solve
@@ -332,17 +333,11 @@ def _into_boxes(ctx: _Context, run: _Run) -> None:
     K = lqr_gains(A, B, ctx.Qp, ctx.Rp, ctx.options.jit)
     z, w = ctx.hz.project(problem.z0, run.z, run.w, K, ctx.limits)
     parts = objective_parts(problem, z, w)
-    if not (np.isfinite(parts.objective) and _domain_excess(problem, z) <= _domain_excess(problem, run.z)):
+    if not (np.isfinite(parts.objective) and domain_excess(problem, z) <= domain_excess(problem, run.z)):
         return
     run.z, run.w, run.parts = z, w, parts
     last = run.history[-1]
     run.history[-1] = _record(int(last["iteration"]), parts, last["step"], last["dir_derivative"])
-
-
-def _domain_excess(problem: PlanProblem, z: np.ndarray) -> float:
-    L1, L2 = problem.domain
-    X, Y = z[:, 3], z[:, 4]
-    return float(np.max(np.maximum.reduce([-X, X - L1, -Y, Y - L2, np.zeros_like(X)])))
 
 
 def _polish(

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from fishexp.input_limits import u_and_jacobian
-from fishexp.planning.problem import PlanProblem
+from fishexp.planning.problem import PlanProblem, domain_excess
 
 
 @dataclass(frozen=True)
@@ -49,9 +49,7 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
     """SPEC §7 ``plan.*`` metrics of a solution; violations against the configured bounds (the
     real box, not the barrier edge), 0 when inside."""
     z, w = solution.z, solution.w
-    L1, L2 = problem.domain
     X, Y = z[:, 3], z[:, 4]
-    dom = np.maximum.reduce([-X, X - L1, -Y, Y - L2, np.zeros_like(X)])
     return {
         "ergodic_metric": float(solution.ergodic_metric),
         "objective": float(solution.objective),
@@ -66,7 +64,7 @@ def plan_metrics(problem: PlanProblem, solution: PlanSolution) -> dict[str, Any]
         **({"max_u_box_violation": problem.u_box.violation(u_and_jacobian(z[:, 6], z[:, 7])[0])}
            if problem.u_box is not None else {}),
         "max_rate_violation": problem.box.rate_violation(w),
-        "max_domain_violation": float(dom.max(initial=0.0)),
+        "max_domain_violation": domain_excess(problem, z),
         "path_length_m": float(np.sum(np.hypot(np.diff(X), np.diff(Y)))),
         **integration_errors(problem, z, w),
         **solution.info,
