@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,15 +34,7 @@ def load_spec(path: str | Path | Mapping[str, Any],
         if not isinstance(item, str):
             raise TypeError(f"fishexp.load_spec: overrides are 'key.path=VALUE' strings, got "
                             f"{type(item).__name__} {item!r}")
-    if isinstance(path, Mapping):
-        from fishexp.config.loading import is_sweep_file
-
-        if is_sweep_file(dict(path)):
-            raise InputError("<spec mapping>: a sweep's mapping (base, grid, zip), not an experiment spec: "
-                             "write it to a file and run it with fishexp sweep")
-        data, touched = config.apply_overrides(copy.deepcopy(dict(path)), items)
-        return config.validate_data(data, "<spec mapping>", overridden=touched)
-    if not isinstance(path, str | Path):
+    if not isinstance(path, Mapping | str | Path):
         raise TypeError(f"fishexp.load_spec needs a spec file's path or a spec mapping, got "
                         f"{type(path).__name__}")
     return config.load_spec(path, items)

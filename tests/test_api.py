@@ -90,7 +90,7 @@ def test_a_spec_made_in_python_is_validated_like_a_file() -> None:
         "<spec mapping>: plan.bogus: unknown key"]
     with pytest.raises(TypeError, match=r"overrides are 'key.path=VALUE' strings, got tuple"):
         fishexp.load_spec(REPO / "experiments" / "smoke.yaml", [("plan.harmonics", 5)])  # type: ignore[list-item]
-    with pytest.raises(fishexp.InputError, match=r"a sweep's mapping .* run it with fishexp sweep"):
+    with pytest.raises(fishexp.InputError, match=r"<spec mapping>: a sweep file, not an experiment spec"):
         fishexp.load_spec({"base": "experiments/paper.yaml", "grid": {"plan.dt": [0.1]}})
     with pytest.raises(TypeError, match="a spec file's path or a spec mapping, got int"):
         fishexp.load_spec(3)  # type: ignore[arg-type]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -47,18 +48,24 @@ def is_sweep_file(data: dict[str, Any]) -> bool:
     return "base" in keys or (bool(keys & SWEEP_KEYS) and not keys & SPEC_SECTIONS)
 
 
-def load_spec(path: Path | str, overrides: Sequence[str] | str | None = None,
+def load_spec(path: Path | str | Mapping[str, Any], overrides: Sequence[str] | str | None = None,
               command: str | None = None) -> ExperimentSpec:
-    """Read, override and validate a spec file (:class:`~fishexp.errors.InputError` with one
-    line per problem otherwise). ``overrides``: ``KEY=VALUE`` strings as ``--set`` takes them
-    (one string is one override); ``command``: see :func:`validate_data`."""
-    path = Path(path)
-    data, lines = read_yaml(path)
-    if is_sweep_file(data):  # (each sweep key was an "unknown key", with no word of `sweep`)
-        raise InputError(f"{path}: a sweep file, not an experiment spec: run it with fishexp sweep {path}")
+    """Read, override and validate a spec file, or a mapping with the file's structure
+    (:class:`~fishexp.errors.InputError` with one line per problem otherwise; a mapping's lines
+    read ``<spec mapping>: key.path: ...``). ``overrides``: ``KEY=VALUE`` strings as ``--set``
+    takes them (one string is one override); ``command``: see :func:`validate_data`."""
     items = [overrides] if isinstance(overrides, str) else list(overrides or [])
+    lines: Mapping[tuple[str, ...], int]
+    if isinstance(path, Mapping):
+        data, lines, source, base = copy.deepcopy(dict(path)), {}, "<spec mapping>", None
+    else:
+        path = Path(path)
+        (data, lines), source, base = read_yaml(path), str(path), path.parent
+    if is_sweep_file(data):  # (each sweep key was an "unknown key", with no word of `sweep`)
+        raise InputError(f"{source}: a sweep file, not an experiment spec: run it with fishexp sweep "
+                         f"{path if base is not None else 'FILE'}")
     data, touched = apply_overrides(data, items)
-    return validate_data(data, str(path), lines, path.parent, touched, command)
+    return validate_data(data, source, lines, base, touched, command)
 
 
 def dump_spec(spec: ExperimentSpec) -> str:
