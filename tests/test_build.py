@@ -131,20 +131,25 @@ def test_a_plan_outside_its_domain_or_integrated_coarsely_is_warned_about(experi
 
 
 def test_the_integration_error_of_a_plan_is_what_an_accurate_solver_finds(experiments: Path) -> None:
-    """dt = 5 s with 2 RK4 sub-steps: one interval of the plan ends ~0.2-0.5 m from an accurate
-    integration of its inputs (a review's scipy DOP853, row by row); 8 sub-steps: ~0. The drift
-    from the first sample is reported beside it."""
+    """``integration_error_m`` against scipy's DOP853 re-integrating each row of the plan (the model
+    re-written from SPEC §1, tests/helpers.py): dt = 5 s with 2 RK4 sub-steps misses by ~0.1 m
+    per interval, 8 sub-steps by ~0."""
     from fishexp import build
     from fishexp.config import load_spec
     from fishexp.planning import solve
     from fishexp.planning.solution import integration_errors
+    from fishexp.results import plan_columns
+    from tests.helpers import plan_reintegration_error
 
-    found = []
     for substeps in (2, 8):
         spec = load_spec(experiments / "physical.yaml", [
             "plan.dt=5", "plan.horizon=60", "plan.max_iterations=5", f"plan.substeps={substeps}"])
         problem = build.plan_problem(spec)
         plan = solve(problem, build.plan_options(spec))
-        found.append(integration_errors(problem, plan.z, plan.w))
-    assert found[0]["integration_error_m"] > 0.05 and found[1]["integration_error_m"] < 5e-5
-    assert all(np.isfinite(f["integration_drift_m"]) for f in found)
+        found = integration_errors(problem, plan.z, plan.w)
+        scipy = plan_reintegration_error(plan_columns(plan.t, plan.z, plan.w, problem.inputs), spec)
+        if substeps == 2:
+            assert scipy > 0.05 and found["integration_error_m"] == pytest.approx(scipy, rel=0.15)
+        else:
+            assert scipy < 5e-4 and found["integration_error_m"] < 5e-4
+        assert np.isfinite(found["integration_drift_m"])
