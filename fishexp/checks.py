@@ -3,7 +3,10 @@ against the spec that tracks it, and a plan the planner returned anyway."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
+
+import numpy as np
 
 from fishexp import build
 from fishexp.config import ExperimentSpec
@@ -53,3 +56,17 @@ def plan_problems(spec: ExperimentSpec, metrics: dict[str, Any]) -> list[str]:
                    f"per dt = {spec.plan.dt:g} s): one interval integrated finely ends up to "
                    f"{err * 1e3:.3g} mm away (integration_error_m); raise plan.substeps")
     return out
+
+
+def plan_outside_tracker_box(spec: ExperimentSpec, plan: Mapping[str, np.ndarray]) -> str:
+    """Where a ``u`` tracker's eq. 45 box excludes the plan's inputs (``""``: nowhere); an alpha
+    plan ignores that box unless ``u_box_in_alpha`` (an alpha tracker's box is the plan's own)."""
+    if spec.track.inputs != "u":
+        return ""
+    c, parts = spec.constraints, []
+    for name, (lo, hi) in (("u1", c.u1), ("u2", c.u2)):
+        v = np.asarray(plan[name], dtype=float)
+        tol = 1e-6 * max(hi - lo, 1e-12)
+        if v.min() < lo - tol or v.max() > hi + tol:
+            parts.append(f"{name} in [{v.min():.4g}, {v.max():.4g}] against [{lo:g}, {hi:g}]")
+    return "; ".join(parts)

@@ -103,8 +103,6 @@ def _plan(spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult
     return result
 
 
-
-
 @_interruptible
 def plan_result(spec: ExperimentSpec, hooks: Hooks = NO_HOOKS, source: str = "<spec>") -> PlanResult:
     """The ergodic plan of a spec (SPEC §4); writes nothing."""
@@ -128,20 +126,6 @@ def _tracking(spec: ExperimentSpec, source: str) -> _Tracking:
     return _as_input_error(source, make)
 
 
-def _plan_outside_tracker_box(spec: ExperimentSpec, plan: PlanResult) -> str:
-    """Where a ``u`` tracker's eq. 45 box excludes the plan's inputs (``""``: nowhere); an alpha
-    plan ignores that box unless ``u_box_in_alpha`` (an alpha tracker's box is the plan's own)."""
-    if spec.track.inputs != "u":
-        return ""
-    c, parts = spec.constraints, []
-    for name, (lo, hi) in (("u1", c.u1), ("u2", c.u2)):
-        v = np.asarray(plan.data[name], dtype=float)
-        tol = 1e-6 * max(hi - lo, 1e-12)
-        if v.min() < lo - tol or v.max() > hi + tol:
-            parts.append(f"{name} in [{v.min():.4g}, {v.max():.4g}] against [{lo:g}, {hi:g}]")
-    return "; ".join(parts)
-
-
 def _note_compile(problem: Any, options: Any, hooks: Hooks) -> None:
     """Say before the NMPC's first compile of a configuration (a minute or more of silence)."""
     from fishexp import tracking as tr
@@ -158,7 +142,7 @@ def _track(spec: ExperimentSpec, tracking: _Tracking, plan: PlanResult, hooks: H
 
     reference = build.reference_from_plan(spec, plan.data)
     if hooks.warn is not None:
-        outside = _plan_outside_tracker_box(spec, plan)
+        outside = checks.plan_outside_tracker_box(spec, plan.data)
         if outside:
             hooks.warn(f"the plan's inputs leave the tracker's box ({outside}): it cannot follow the plan "
                        "there (plan with constraints.u_box_in_alpha, or track with inputs alpha)")
@@ -298,8 +282,6 @@ def read_plan_dir(plan_dir: Path, spec: ExperimentSpec | None = None) -> PlanRes
     return result
 
 
-
-
 def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
     """InputError unless ``plan_dir``'s plan is the one ``spec`` would make (the same planning
     problem and planner settings, :func:`fishexp.build.plans_alike`): otherwise the tracking
@@ -319,8 +301,6 @@ def check_planned_with(plan_dir: Path, spec: ExperimentSpec) -> str | None:
         return None
     raise InputError(f"--plan {plan_dir}: planned with other settings than this spec: {differ}; "
                      f"track it with its own {config} (or --set the same values)")
-
-
 
 
 @_interruptible

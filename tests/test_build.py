@@ -61,18 +61,17 @@ def test_track_options_and_scenario_take_the_spec_settings() -> None:
 
 
 def test_a_u_tracker_is_warned_of_a_plan_outside_its_box(experiments: Path) -> None:
+    from fishexp.checks import plan_outside_tracker_box
     from fishexp.config import load_spec
-    from fishexp.pipeline import _plan_outside_tracker_box
-    from fishexp.results import PlanResult
 
     spec = load_spec(experiments / "physical.yaml", ["track.inputs=u"])
     inside = {"u1": np.array([0.1, 0.5]), "u2": np.array([-0.0005, 0.0005])}
     outside = {"u1": np.array([0.36, 0.79]), "u2": np.array([-0.067, 0.04])}
-    assert _plan_outside_tracker_box(spec, PlanResult(inside, {}, {})) == ""
-    said = _plan_outside_tracker_box(spec, PlanResult(outside, {}, {}))
+    assert plan_outside_tracker_box(spec, inside) == ""
+    said = plan_outside_tracker_box(spec, outside)
     assert "u1 in [0.36, 0.79] against [0.0013, 0.7038]" in said and "u2 in [-0.067, 0.04]" in said
     alpha = load_spec(experiments / "physical.yaml")  # an alpha tracker: the plan's own box
-    assert _plan_outside_tracker_box(alpha, PlanResult(outside, {}, {})) == ""
+    assert plan_outside_tracker_box(alpha, outside) == ""
 
 
 def test_the_user_is_told_before_the_nmpc_compiles(experiments: Path, monkeypatch, tmp_path: Path) -> None:
@@ -132,7 +131,7 @@ def test_a_plan_outside_its_domain_or_integrated_coarsely_is_warned_about(experi
 
 def test_the_integration_error_of_a_plan_is_what_an_accurate_solver_finds(experiments: Path) -> None:
     """``integration_error_m`` against scipy's DOP853 re-integrating each row of the plan (the model
-    re-written from SPEC §1, tests/helpers.py): dt = 5 s with 2 RK4 sub-steps misses by ~0.1 m
+    re-written from SPEC §1, tests/helpers.py): dt = 5 s with 2 RK4 sub-steps misses by ~0.4 m
     per interval, 8 sub-steps by ~0."""
     from fishexp import build
     from fishexp.config import load_spec
