@@ -164,6 +164,21 @@ class ConstraintsSpec(Spec):
                              "stationary point (SPEC §2)")
         return v
 
+    @model_validator(mode="after")
+    def _within_eq23(self) -> ConstraintsSpec:
+        # u1 = s (3 - 1.5 alpha0^2 - 0.375 s), s = alpha_a^2 (eq. 23, an expansion in the tail
+        # angles): thrust grows with the amplitude only while 1.5 alpha0^2 + 0.75 s < 3 (rad^2).
+        # Beyond, the fitted model inverts (alpha_a = 300 deg validated, then the NMPC failed).
+        a0 = math.radians(max(abs(self.alpha0_deg[0]), abs(self.alpha0_deg[1])))
+        aa = math.radians(self.alpha_a_deg[1])
+        if 1.5 * a0 * a0 + 0.75 * aa * aa >= 3.0:
+            top = math.degrees(math.sqrt(max(3.0 - 1.5 * a0 * a0, 0.0) / 0.75))
+            raise at_path("alpha_a_deg", f"up to {self.alpha_a_deg[1]:g} deg with |alpha0| up to "
+                          f"{math.degrees(a0):g} deg leaves eq. 23's range, where thrust grows with the "
+                          f"amplitude (1.5 alpha0^2 + 0.75 alpha_a^2 < 3 rad^2: alpha_a below {top:.3g} deg "
+                          "here)")
+        return self
+
     def box(self, inputs: str) -> Any:
         from fishexp.constraints import InputBox
 

@@ -305,3 +305,22 @@ def test_a_rule_inside_a_section_the_file_leaves_out_names_the_section(tmp_path:
     path = write(tmp_path, "name: t\nplan: {horizon: 1.0e+6, dt: 10}\n")
     (only,) = problems(path)
     assert only.startswith(f"{path}:1: track.duration: 1e+06 s is 2e+07 plant steps")
+
+
+def test_an_amplitude_box_beyond_eq23s_range_is_refused(tmp_path: Path) -> None:
+    """Eq. 23's thrust u1(alpha0, alpha_a) rises with the amplitude up to the bound the message
+    names and falls beyond it (checked on the model's own u(alpha)); 300 deg was accepted."""
+    import math
+
+    import numpy as np
+
+    from fishexp.model import alpha_to_u
+
+    path = write(tmp_path, "name: t\nconstraints: {alpha_a_deg: [1.2, 300.0]}\n")
+    (only,) = problems(path)
+    assert only.startswith(f"{path}:2: constraints.alpha_a_deg: up to 300 deg with |alpha0| up to 50 deg")
+    top = float(only.split("alpha_a below ")[1].split(" deg")[0])
+    u1 = [float(np.asarray(alpha_to_u(math.radians(50.0), math.radians(a))[0]))
+          for a in (top - 1, top, top + 1)]
+    assert u1[0] < u1[1] and u1[2] < u1[1]  # the peak of thrust in the amplitude
+    assert load_spec(write(tmp_path, "name: t\nconstraints: {alpha_a_deg: [1.2, 85.0]}\n"))
