@@ -113,6 +113,17 @@ class SearchOptions:
     structured
         The stages' Newton direction (the ``O(N)`` one at every horizon: a coarse stage may be
         shorter than ``StructuredOptions.min_n``).
+    thrust_floor, floored
+        The guesses whose names start with one of ``floored`` enter the search twice: as they
+        are, and (``+floor<%>``) with the thrust input held at least ``thrust_floor`` of its box
+        (never above the initial thrust) in every stage but the last. The coarse stages' few
+        harmonics reward parking near a peak (they see the time share alone), and a fish left
+        coasting there (``alpha_a`` on its lower bound, where thrust ~ ``alpha_a^2`` has no
+        gradient) is one the polish cannot set swimming again: mixture.yaml's plan coasted for
+        60 s by its first peak (J 0.001270), with the floored tours J 0.001086; from four other
+        start states the same plans, one 0.16% worse. Floors 0.35 and 0.65 besides 0.5: one start
+        8% better, one 5% worse (a crowded pool), 1.25x the time; all guesses floored, not only
+        the tours: the same five plans in 1.2x the time. 0: off.
     """
 
     min_n: int = 200
@@ -126,6 +137,8 @@ class SearchOptions:
     min_samples: int = 60
     budget_share: float = 0.8
     structured: StructuredOptions = StructuredOptions(min_n=0)
+    thrust_floor: float = 0.5
+    floored: tuple[str, ...] = ("tour-",)
 
 
 @dataclass(frozen=True)

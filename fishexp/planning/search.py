@@ -11,7 +11,8 @@ polishes at the problem's ``K``, this module
    ``0..K_s`` (the same ``phi_k``, ``Lambda_k`` truncated: a smoother landscape, a Hessian of
    rank ``(K_s+1)^2``) and, where the wavelength and the fish's turning allow, rates held over
    several samples (:func:`coarsen_factor`), then keeps the best ``survivors`` by the *full*
-   objective;
+   objective; the peak tours run twice, once with the thrust held above a floor in all but the
+   last stage (``SearchOptions.thrust_floor``: no coasting by a peak that the polish cannot end);
 3. hands the winner (on the problem's grid) to the caller's polish at ``K``.
 
 What it did is a :class:`SearchReport`: the winning guess's name and one entry per stage
@@ -35,7 +36,7 @@ import numpy as np
 from fishexp.planning import guesses, parallel, rollout
 from fishexp.planning.dynamics import Horizon, lqr_gains
 from fishexp.planning.options import PtoOptions, SearchOptions
-from fishexp.planning.problem import PlanningError, PlanProblem, objective_parts
+from fishexp.planning.problem import THRUST_INDEX, PlanningError, PlanProblem, objective_parts
 
 
 class Context(Protocol):
@@ -114,10 +115,14 @@ def use_search(problem: PlanProblem, options: PtoOptions) -> bool:
             and (options.descent == "newton" or scaled))
 
 
-def stage_problem(problem: PlanProblem, harmonics: int, coarsen: int = 1) -> PlanProblem:
-    """``problem`` with only harmonics ``0..harmonics`` (``phi`` truncated; same ``Lambda_k``) and
-    its rates held over ``coarsen`` samples (``dt`` and ``substeps`` scaled: a coarse plan is
-    exactly a fine plan with piecewise-constant rates, but for the trapezoid rule of ``c_k``)."""
+def stage_problem(
+    problem: PlanProblem, harmonics: int, coarsen: int = 1, thrust_floor: float = 0.0
+) -> PlanProblem:
+    """``problem`` with only harmonics ``0..harmonics`` (``phi`` truncated; same ``Lambda_k``), its
+    rates held over ``coarsen`` samples (``dt`` and ``substeps`` scaled: a coarse plan is exactly
+    a fine plan with piecewise-constant rates, but for the trapezoid rule of ``c_k``) and the
+    thrust input's lower bound raised to ``thrust_floor`` of its box, never above the initial
+    thrust (``SearchOptions.thrust_floor``)."""
     from fishexp.ergodic import ErgodicBasis
 
     K = min(int(harmonics), problem.basis.K)
@@ -127,6 +132,12 @@ def stage_problem(problem: PlanProblem, harmonics: int, coarsen: int = 1) -> Pla
                        phi=problem.phi[: K + 1, : K + 1].copy())
     if coarsen > 1:
         changes.update(dt=problem.dt * coarsen, substeps=problem.substeps * coarsen)
+    if thrust_floor > 0:
+        box, fi = problem.box, THRUST_INDEX[problem.inputs]
+        lower = list(box.lower)
+        raised = box.lower[fi] + thrust_floor * (box.upper[fi] - box.lower[fi])
+        lower[fi] = max(box.lower[fi], min(raised, float(problem.z0[6 + fi])))
+        changes.update(box=dataclasses.replace(box, lower=(lower[0], lower[1])))
     return dataclasses.replace(problem, **changes) if changes else problem
 
 
@@ -200,6 +211,7 @@ class _Stage:
     m: int
     iters: int
     candidates: int
+    floor: float  # the thrust floor of ``sp`` (SearchOptions.thrust_floor; 0: none)
 
     def advance(self, p: dict[str, Any]) -> dict[str, Any]:
         """Candidate ``p`` regridded onto the stage, ``iters`` PTO iterations, and its plan on
@@ -218,6 +230,7 @@ class _Stage:
                     "harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
                     "iterations": len(run.history) - 1, "objective": float(run.objective),
                     "objective_full": float(Jf), "candidates": self.candidates,
+                    "thrust_floor": self.floor,
                     "error": None if run.error is None else str(run.error)}}
 
 
@@ -240,8 +253,14 @@ def global_search(
     pool: list[dict[str, Any]] = []
     for g in cands:
         J = objective_parts(problem, g.z, g.w).objective
-        if np.isfinite(J):
-            pool.append({"name": g.name, "z": g.z, "w": g.w, "m": 1, "J0": J, "lineage": []})
+        if not np.isfinite(J):
+            continue
+        floors = [0.0]
+        if sopts.thrust_floor > 0 and g.name.startswith(sopts.floored):
+            floors.append(float(sopts.thrust_floor))
+        for f in floors:
+            name = g.name if f == 0 else f"{g.name}+floor{round(100 * f)}"
+            pool.append({"name": name, "z": g.z, "w": g.w, "m": 1, "J0": J, "lineage": [], "floor": f})
     if not pool:
         raise PlanningError("pto: global search: no finite initial guess")
     records: dict[str, dict[str, Any]] = {
@@ -251,23 +270,30 @@ def global_search(
     total = sum(it for _, it, _ in sopts.stages)
     shrink = min(1.0, sopts.budget_share * options.max_iterations / max(total, 1))
     stage_options = dataclasses.replace(options, structured=sopts.structured)
-    for Ks, iters, keep in sopts.stages:
+    for index, (Ks, iters, keep) in enumerate(sopts.stages):
         iters = max(1, int(iters * shrink))
         m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)
-        sp = stage_problem(problem, Ks, m)
-        ctx = new_context(sp, stage_options)
-        compile_s += ctx.compile_time_s
+        last = index == len(sopts.stages) - 1  # (the thrust floor is off in the last stage)
+        stages: dict[float, _Stage] = {}
+        for f in sorted({p["floor"] for p in pool}):
+            floor = 0.0 if last else f
+            sp = stage_problem(problem, Ks, m, floor)
+            ctx = new_context(sp, stage_options)
+            compile_s += ctx.compile_time_s
+            stages[f] = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool), floor)
 
-        stage = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool))
+        def advance(p: dict[str, Any], stages: dict[float, _Stage] = stages) -> dict[str, Any]:
+            return stages[p["floor"]].advance(p)
+
         # Independent descents: on several cores when there are (parallel.py; same numbers).
-        for p, done in zip(pool, parallel.map_ordered(stage.advance, pool, workers), strict=True):
+        for p, done in zip(pool, parallel.map_ordered(advance, pool, workers), strict=True):
             p["lineage"].append(done.pop("stage"))
             p.update(done)
         key = "J" if sopts.rank_by == "full" else "Js"
         pool.sort(key=lambda p: p[key] if np.isfinite(p[key]) else np.inf)
         for rank, p in enumerate(pool):
-            records[p["name"]][f"objective_k{sp.basis.K}"] = float(p["J"])
-            records[p["name"]][f"rank_k{sp.basis.K}"] = rank
+            records[p["name"]][f"objective_k{min(Ks, problem.basis.K)}"] = float(p["J"])
+            records[p["name"]][f"rank_k{min(Ks, problem.basis.K)}"] = rank
         pool = pool[: max(int(keep), 1)]
     win = pool[0]
     report = SearchReport(win["name"], win["lineage"], list(records.values()),

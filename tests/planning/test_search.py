@@ -53,6 +53,19 @@ def test_a_coarse_stage_is_the_fine_plan_with_held_rates() -> None:
     np.testing.assert_allclose(zf[::4], zc, rtol=0, atol=1e-10)
 
 
+def test_a_floored_stage_keeps_the_fish_swimming_but_starts_where_it_is() -> None:
+    p, _ = mixture()
+    lo, hi = p.box.lower[1], p.box.upper[1]  # alpha_a, rad
+    floored = search.stage_problem(p, 8, 2, thrust_floor=0.5)
+    assert floored.box.lower[1] == pytest.approx(lo + 0.5 * (hi - lo))
+    assert floored.box.lower[0] == p.box.lower[0] and floored.box.upper == p.box.upper
+    assert search.stage_problem(p, 8, 2).box == p.box  # no floor: the problem's box
+    # Never above the initial thrust: the start stays inside the stage's box.
+    q, _ = mixture("plan.initial_state.alpha_a_deg=5")
+    assert search.stage_problem(q, 8, 2, thrust_floor=0.5).box.lower[1] == pytest.approx(q.z0[7])
+    assert np.all(q.z0[6:8] >= search.stage_problem(q, 8, 2, thrust_floor=0.9).box.lo)
+
+
 def test_global_search_is_recorded_in_the_metrics() -> None:
     p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=30")
     assert p.n_intervals == 200 and search.use_search(p, opts)
@@ -158,7 +171,14 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     out = cli_run("plan", EXPERIMENTS / "mixture.yaml", tmp_path / "run")
     m = json.loads((out / "metrics.json").read_text())["plan"]
     assert m["initial_guess"].startswith("tour-")
-    assert m["objective"] < 0.0015
+    # Every tour also ran with the thrust floored in all stages but the last; the winner did
+    # (J 0.001086; unfloored it coasted 60 s by its first peak: J 0.001270).
+    names = {c["guess"] for c in m["search_candidates"]}
+    tours = {n for n in names if n.startswith("tour-") and "+" not in n}
+    assert tours and {f"{n}+floor50" for n in tours} <= names
+    assert m["initial_guess"].endswith("+floor50")
+    assert [s["thrust_floor"] for s in m["stages"]] == [0.5, 0.5, 0.5, 0.0]
+    assert m["objective"] < 0.0012
     # The written plan, checked independently: E from the mixture by quadrature, every row
     # re-integrated, boxes and domain.
     plan = read_csv(out / "plan.csv")
