@@ -115,15 +115,18 @@ class SearchOptions:
         shorter than ``StructuredOptions.min_n``).
     thrust_floor, floored
         The guesses whose names start with one of ``floored`` enter the search twice: as they
-        are, and (``+floor<%>``) with the thrust input held at least ``thrust_floor`` of its box
-        (never above the initial thrust) in every stage but the last. The coarse stages' few
+        are, and (``+floor<%>``) with the thrust input (``alpha_a`` or ``u1``) held at least
+        ``thrust_floor`` of its box (never above the initial thrust; no twin when that leaves no
+        floor) in every stage but the last. The twins are a track of their own, with as many
+        survivors per stage as the other guesses, up to the last stage. The coarse stages' few
         harmonics reward parking near a peak (they see the time share alone), and a fish left
         coasting there (``alpha_a`` on its lower bound, where thrust ~ ``alpha_a^2`` has no
         gradient) is one the polish cannot set swimming again: mixture.yaml's plan coasted for
-        60 s by its first peak (J 0.001270), with the floored tours J 0.001086; from four other
-        start states the same plans, one 0.16% worse. Floors 0.35 and 0.65 besides 0.5: one start
-        8% better, one 5% worse (a crowded pool), 1.25x the time; all guesses floored, not only
-        the tours: the same five plans in 1.2x the time. 0: off.
+        60 s by its first peak (J 0.001270), with the floored track J 0.001086; from four other
+        start states two better (6.8%, 7.8%), two the same. Sharing survivors' places, the twins
+        crowded other guesses out (a two-peak mixture 8% worse; the same with one place per guess
+        and its twin); floors 0.35 and 0.65 besides 0.5 in one pool: one start 8% better, one 5%
+        worse. 0: off.
     """
 
     min_n: int = 200
@@ -139,6 +142,10 @@ class SearchOptions:
     structured: StructuredOptions = StructuredOptions(min_n=0)
     thrust_floor: float = 0.5
     floored: tuple[str, ...] = ("tour-",)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.thrust_floor < 1.0:  # 1: a box of zero width (the barrier divides by it)
+            raise ValueError(f"thrust_floor must be in [0, 1), got {self.thrust_floor}")
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,14 @@ polishes at the problem's ``K``, this module
    ``0..K_s`` (the same ``phi_k``, ``Lambda_k`` truncated: a smoother landscape, a Hessian of
    rank ``(K_s+1)^2``) and, where the wavelength and the fish's turning allow, rates held over
    several samples (:func:`coarsen_factor`), then keeps the best ``survivors`` by the *full*
-   objective; the peak tours run twice, once with the thrust held above a floor in all but the
-   last stage (``SearchOptions.thrust_floor``: no coasting by a peak that the polish cannot end);
+   objective; the guesses of ``SearchOptions.floored`` (the peak tours) also run with the
+   thrust input held above a floor in all but the last stage (``SearchOptions.thrust_floor``:
+   no coasting by a peak that the polish cannot end), a guess and its twin in one place;
 3. hands the winner (on the problem's grid) to the caller's polish at ``K``.
 
 What it did is a :class:`SearchReport`: the winning guess's name and one entry per stage
-(harmonics, coarsening, iterations, objective at those harmonics, full objective, candidates),
+(harmonics, coarsening, iterations, objective at those harmonics, full objective, candidates,
+the thrust floor applied as a fraction of the thrust input's box),
 written to ``metrics.json`` as ``plan.initial_guess``, ``plan.stages``, ...
 
 The PTO descent itself is passed in (``new_context``, ``new_run``: :mod:`fishexp.planning.pto`'s
@@ -132,13 +134,23 @@ def stage_problem(
                        phi=problem.phi[: K + 1, : K + 1].copy())
     if coarsen > 1:
         changes.update(dt=problem.dt * coarsen, substeps=problem.substeps * coarsen)
-    if thrust_floor > 0:
-        box, fi = problem.box, THRUST_INDEX[problem.inputs]
+    floor = applied_floor(problem, thrust_floor)
+    if floor > 0:
+        box, thrust = problem.box, THRUST_INDEX[problem.inputs]
         lower = list(box.lower)
-        raised = box.lower[fi] + thrust_floor * (box.upper[fi] - box.lower[fi])
-        lower[fi] = max(box.lower[fi], min(raised, float(problem.z0[6 + fi])))
+        lower[thrust] = box.lower[thrust] + floor * (box.upper[thrust] - box.lower[thrust])
         changes.update(box=dataclasses.replace(box, lower=(lower[0], lower[1])))
     return dataclasses.replace(problem, **changes) if changes else problem
+
+
+def applied_floor(problem: PlanProblem, thrust_floor: float) -> float:
+    """The thrust floor a stage can apply, as a fraction of the thrust input's box: at most
+    ``thrust_floor`` and never above the initial thrust (the start must stay inside the box)."""
+    if thrust_floor <= 0:
+        return 0.0
+    box, thrust = problem.box, THRUST_INDEX[problem.inputs]
+    lo, hi = box.lower[thrust], box.upper[thrust]
+    return float(min(thrust_floor, max((float(problem.z0[6 + thrust]) - lo) / (hi - lo), 0.0)))
 
 
 def coarsen_factor(
@@ -250,17 +262,19 @@ def global_search(
     cands = rollout.pdf_guesses(problem, sopts.guesses, options.jit, workers)
     cands += constant_turn_guesses(problem, ctx_full.hz, sopts.constant_turns)
     turn_rate, speed = rollout.cruise(problem, max(sopts.guesses.thrusts), options.jit)
+    floor = applied_floor(problem, sopts.thrust_floor)
     pool: list[dict[str, Any]] = []
     for g in cands:
         J = objective_parts(problem, g.z, g.w).objective
         if not np.isfinite(J):
             continue
         floors = [0.0]
-        if sopts.thrust_floor > 0 and g.name.startswith(sopts.floored):
-            floors.append(float(sopts.thrust_floor))
+        if floor > 0 and g.name.startswith(sopts.floored):  # (a floor it cannot raise: no twin)
+            floors.append(floor)
         for f in floors:
             name = g.name if f == 0 else f"{g.name}+floor{round(100 * f)}"
-            pool.append({"name": name, "z": g.z, "w": g.w, "m": 1, "J0": J, "lineage": [], "floor": f})
+            pool.append({"name": name, "guess": g.name, "z": g.z, "w": g.w, "m": 1, "J0": J,
+                         "lineage": [], "floor": f})
     if not pool:
         raise PlanningError("pto: global search: no finite initial guess")
     records: dict[str, dict[str, Any]] = {
@@ -274,16 +288,17 @@ def global_search(
         iters = max(1, int(iters * shrink))
         m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)
         last = index == len(sopts.stages) - 1  # (the thrust floor is off in the last stage)
-        stages: dict[float, _Stage] = {}
-        for f in sorted({p["floor"] for p in pool}):
-            floor = 0.0 if last else f
-            sp = stage_problem(problem, Ks, m, floor)
+        applied = {f: 0.0 if last else f for f in {p["floor"] for p in pool}}
+        made: dict[float, _Stage] = {}
+        for f in sorted(set(applied.values())):
+            sp = stage_problem(problem, Ks, m, f)
             ctx = new_context(sp, stage_options)
             compile_s += ctx.compile_time_s
-            stages[f] = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool), floor)
+            made[f] = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool), f)
+        by_floor = {f: made[a] for f, a in applied.items()}
 
-        def advance(p: dict[str, Any], stages: dict[float, _Stage] = stages) -> dict[str, Any]:
-            return stages[p["floor"]].advance(p)
+        def advance(p: dict[str, Any], by_floor: dict[float, _Stage] = by_floor) -> dict[str, Any]:
+            return by_floor[p["floor"]].advance(p)
 
         # Independent descents: on several cores when there are (parallel.py; same numbers).
         for p, done in zip(pool, parallel.map_ordered(advance, pool, workers), strict=True):
@@ -294,7 +309,14 @@ def global_search(
         for rank, p in enumerate(pool):
             records[p["name"]][f"objective_k{min(Ks, problem.basis.K)}"] = float(p["J"])
             records[p["name"]][f"rank_k{min(Ks, problem.basis.K)}"] = rank
-        pool = pool[: max(int(keep), 1)]
+        # The floored twins are a track of their own, with as many survivors as the rest, up to
+        # the last stage: sharing places, they crowded other guesses out (a two-peak mixture lost
+        # its best tour: J 8% worse; sharing one place per guess, the same).
+        keep = max(int(keep), 1)
+        if last:
+            pool = pool[:keep]
+        else:
+            pool = [p for p in pool if p["floor"] == 0][:keep] + [p for p in pool if p["floor"] > 0][:keep]
     win = pool[0]
     report = SearchReport(win["name"], win["lineage"], list(records.values()),
                           time.perf_counter() - t0, compile_s)

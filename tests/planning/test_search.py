@@ -10,7 +10,7 @@ import fishexp
 from fishexp import build
 from fishexp.planning import plan_metrics, search, solve
 from fishexp.planning.dynamics import horizon
-from fishexp.planning.options import GuessOptions
+from fishexp.planning.options import GuessOptions, SearchOptions
 from fishexp.planning.problem import objective_parts
 from fishexp.planning.rollout import pdf_guesses
 from tests.helpers import EXPERIMENTS
@@ -64,6 +64,18 @@ def test_a_floored_stage_keeps_the_fish_swimming_but_starts_where_it_is() -> Non
     q, _ = mixture("plan.initial_state.alpha_a_deg=5")
     assert search.stage_problem(q, 8, 2, thrust_floor=0.5).box.lower[1] == pytest.approx(q.z0[7])
     assert np.all(q.z0[6:8] >= search.stage_problem(q, 8, 2, thrust_floor=0.9).box.lo)
+    assert search.applied_floor(q, 0.5) == pytest.approx((q.z0[7] - lo) / (hi - lo))
+    with pytest.raises(ValueError, match="thrust_floor"):
+        SearchOptions(thrust_floor=1.0)  # a box of zero width
+
+
+def test_a_fish_starting_on_its_lowest_thrust_gets_no_floored_twins() -> None:
+    p, opts = mixture("plan.horizon=100", "plan.initial_state.alpha_a_deg=1.2", "plan.max_iterations=20")
+    assert search.use_search(p, opts) and search.applied_floor(p, opts.search.thrust_floor) == 0.0
+    r = solve(p, opts)
+    names = [c["guess"] for c in r.info["search_candidates"]]
+    assert any(n.startswith("tour-") for n in names) and not any("+floor" in n for n in names)
+    assert all(st["thrust_floor"] == 0.0 for st in r.info["stages"])
 
 
 def test_global_search_is_recorded_in_the_metrics() -> None:
@@ -149,7 +161,6 @@ def test_tours_visit_every_peak_once_and_a_single_peak_has_none() -> None:
 
 def test_a_coarse_stage_still_resolves_the_fish_turning_circle() -> None:
     from fishexp.planning import rollout
-    from fishexp.planning.options import SearchOptions
 
     p, _ = mixture()
     so = SearchOptions()
@@ -177,6 +188,10 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     tours = {n for n in names if n.startswith("tour-") and "+" not in n}
     assert tours and {f"{n}+floor50" for n in tours} <= names
     assert m["initial_guess"].endswith("+floor50")
+    # The twins are a track of their own: as many of them survive the first stage as of the rest.
+    survived = [c["guess"] for c in m["search_candidates"] if "objective_k8" in c]
+    keep = SearchOptions().stages[0][2]
+    assert sum("+floor" in n for n in survived) == keep == sum("+floor" not in n for n in survived)
     assert [s["thrust_floor"] for s in m["stages"]] == [0.5, 0.5, 0.5, 0.0]
     assert m["objective"] < 0.0012
     # The written plan, checked independently: E from the mixture by quadrature, every row
