@@ -187,8 +187,13 @@ def validate(path: Path, overrides: list[str]) -> str:
         sw = load_sweep(path)
         return (f"{path}: ok (sweep {sw.spec.name}: {len(sw.cases)} cases of fishexp {sw.spec.command} on "
                 f"{sw.base_path.name})")
-    # An exploration's spec (a field section): what fishexp explore would refuse, too.
-    exploring = "field" in data or any(o.split("=", 1)[0].split(".")[0] == "field" for o in overrides)
+    # An exploration's spec (a field section): what fishexp explore would refuse, too (all its
+    # problems at once). `field: null` (every run's config.yaml says so) is no field section.
+    exploring = isinstance(data, dict) and data.get("field") is not None
+    for item in overrides:
+        key, _, value = item.partition("=")
+        if key.strip().split(".")[0] == "field":
+            exploring = not (key.strip() == "field" and value.strip() in {"null", "~", ""})
     s = load_spec(path, overrides, command="explore" if exploring else None)
     return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
             f"track {s.track.solver}/{s.track.inputs})")

@@ -146,6 +146,16 @@ def test_validate_and_explore_report_every_problem_of_an_exploration_at_once(exp
     assert "field: fishexp explore needs a field section" in bare.stderr  # the first thing to say
 
 
+def test_validate_takes_field_null_as_no_field_section(experiments: Path, tmp_path: Path) -> None:
+    # Every run's config.yaml says `field: null`; validate refused them all as explorations.
+    spec = tmp_path / "config.yaml"
+    spec.write_text((experiments / "smoke.yaml").read_text() + "\nfield: null\n")
+    assert runner.invoke(app, ["validate", str(spec)]).exit_code == 0
+    for sets in (["--set", "field=null"], []):
+        result = runner.invoke(app, ["validate", str(experiments / "explore.yaml"), *sets])
+        assert result.exit_code == 0, result.stderr
+
+
 def test_validate_ok(experiments: Path) -> None:
     result = runner.invoke(app, ["validate", str(experiments / "paper.yaml")])
     assert result.exit_code == 0 and "ok" in result.output
