@@ -1,4 +1,4 @@
-"""Ctrl-C that survives the C solvers.
+"""Ctrl-C (and SIGTERM, handled alike) that survives the C solvers.
 
 CasADi checks for SIGINT inside IPOPT, fatrop and hpipm, stops the solver and *returns* (a failed
 solve with ``KeyboardInterruptException``): the ``KeyboardInterrupt`` never reaches Python, so a
@@ -43,6 +43,10 @@ def catching() -> Iterator[None]:
         yield
         return
     previous = signal.signal(signal.SIGINT, _handler)
+    # `kill PID` (SIGTERM: a batch scheduler's time limit, a service stopping) as Ctrl-C: the
+    # run is marked interrupted and a sweep stops its workers; by default it died on the spot,
+    # its run.json `running` for good and the sweep's workers left running on their own.
+    previous_term = signal.signal(signal.SIGTERM, _handler)
     hook = sys.unraisablehook
     sys.unraisablehook = _quiet_unraisable(hook)
     if _DEPTH[0] == 0:
@@ -53,6 +57,7 @@ def catching() -> Iterator[None]:
     finally:
         _DEPTH[0] -= 1
         signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, previous_term)
         sys.unraisablehook = hook
         if _DEPTH[0] == 0:
             _REQUESTED.clear()

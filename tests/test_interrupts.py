@@ -43,18 +43,27 @@ def _as_from_a_terminal() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _ctrl_c(proc: subprocess.Popen, group: bool = True) -> tuple[int, str]:
+def _ctrl_c(proc: subprocess.Popen, group: bool = True, sig: int = signal.SIGINT) -> tuple[int, str]:
     """What a terminal's Ctrl-C does: SIGINT to the whole process group (``group=False``: to the
-    main process only, as ``kill -INT PID``)."""
+    main process only, as ``kill -INT PID``; ``sig=SIGTERM``: as ``kill PID``)."""
     if group:
-        os.killpg(proc.pid, signal.SIGINT)
+        os.killpg(proc.pid, sig)
     else:
-        os.kill(proc.pid, signal.SIGINT)
+        os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err
 
 
-def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> None:
+def _group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path, sig: int) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [*FISHEXP, "run", str(REPO / "experiments" / "smoke.yaml"), "--set", "track.duration=20",
@@ -63,7 +72,7 @@ def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path) -> N
     # Wait until the closed loop runs (the plan is written): the signal lands in a solver.
     _wait(lambda: (out / "plan.csv").is_file() and _status(out) == "running")
     time.sleep(0.5)
-    code, err = _ctrl_c(proc)
+    code, err = _ctrl_c(proc, group=sig == signal.SIGINT, sig=sig)
     assert code == 130, err
     assert "Traceback" not in err and err.strip().endswith("interrupted")
     info = json.loads((out / "run.json").read_text())
@@ -76,13 +85,15 @@ def _as_a_background_job() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-@pytest.mark.parametrize(("workers", "group", "start"), [(1, True, _as_from_a_terminal),
-                                                         (2, True, _as_from_a_terminal),
-                                                         (2, False, _as_from_a_terminal),
-                                                         (2, True, _as_a_background_job)],
-                         ids=["1-group", "2-group", "2-main", "2-group-background"])
+@pytest.mark.parametrize(("workers", "group", "start", "sig"), [
+    (1, True, _as_from_a_terminal, signal.SIGINT),
+    (2, True, _as_from_a_terminal, signal.SIGINT),
+    (2, False, _as_from_a_terminal, signal.SIGINT),
+    (2, True, _as_a_background_job, signal.SIGINT),
+    (2, False, _as_a_background_job, signal.SIGTERM),  # `kill PID`: the workers stop too
+], ids=["1-group", "2-group", "2-main", "2-group-background", "2-main-sigterm"])
 def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resumes(
-        tmp_path: Path, workers: int, group: bool, start: Any) -> None:
+        tmp_path: Path, workers: int, group: bool, start: Any, sig: int) -> None:
     # Four small cases (a few planner iterations, one second of closed loop).
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
                                   "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
@@ -96,8 +107,9 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
         return "ok" in states and "running" in states
 
     _wait(one_ok_and_one_running)
-    code, err = _ctrl_c(proc, group)
+    code, err = _ctrl_c(proc, group, sig)
     assert code == 130, err
+    _wait(lambda: _group_gone(proc.pid), timeout=30)  # no worker left behind (its own group)
     assert "Traceback" not in err
     assert f"--out {out} resumes it" in err  # where the finished cases are, how to go on
     states = {d.name: _status(d) for d in (out / "cases").glob("*")}
