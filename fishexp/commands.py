@@ -7,6 +7,7 @@ exit codes.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -233,6 +234,27 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
     return path, rows
 
 
+def _status_line(info: dict[str, Any]) -> str:
+    """``show``'s line for a run: status, command, wall time (a running run: since when, and
+    whether its process is still there)."""
+    import socket
+
+    status, error = info.get("status"), info.get("error")
+    if status != "running":
+        said = f" - {error}" if error else ""
+        return f"{status} ({info.get('command')}, {info.get('wall_time_s')} s){said}"
+    line = f"running ({info.get('command')}, started {info.get('start_time')}"
+    pid = info.get("pid")
+    if isinstance(pid, int) and info.get("host") == socket.gethostname():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:  # killed without a chance to say so (kill -9, a crash)
+            return f"{line}; its process {pid} is gone: it stopped without recording how)"
+        except PermissionError:
+            pass  # (someone else's process of that number: alive)
+    return line + ")"
+
+
 #: Beyond this many columns ``show --all`` of a sweep shows one case at a time.
 WIDE_TABLE_COLUMNS = 14
 
@@ -284,8 +306,7 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
     if not (run_dir / "run.json").is_file():
         raise InputError(f"{run_dir}: not a run or sweep directory (no run.json or summary.csv)")
     info = read_json(run_dir / "run.json")
-    console.print(f"[bold]{run_dir}[/]: {info.get('status')} ({info.get('command')}, "
-                  f"{info.get('wall_time_s')} s){' - ' + info['error'] if info.get('error') else ''}")
+    console.print(f"[bold]{run_dir}[/]: {_status_line(info)}")
     metrics_path = run_dir / "metrics.json"
     if metrics_path.is_file():
         table = Table("metric", "value")

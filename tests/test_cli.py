@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -333,6 +334,23 @@ def test_show_says_when_an_ok_run_has_lost_its_metrics(experiments: Path, tmp_pa
     (out / "metrics.json").unlink()
     shown = runner.invoke(app, ["show", str(out)])
     assert shown.exit_code == 0 and f"no metrics: {out / 'metrics.json'} is missing" in shown.stdout
+
+
+def test_show_says_when_a_running_run_has_lost_its_process(tmp_path: Path) -> None:
+    import socket
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # a process number no longer in use (a run killed with kill -9)
+    run = tmp_path / "run"
+    run.mkdir()
+    info = {"status": "running", "command": "run", "start_time": "2026-12-20T08:00:00+00:00",
+            "wall_time_s": None, "host": socket.gethostname(), "pid": gone.pid, "error": None}
+    (run / "run.json").write_text(json.dumps(info))
+    shown = runner.invoke(app, ["show", str(run)])
+    assert shown.exit_code == 0
+    assert f"running (run, started 2026-12-20T08:00:00+00:00; its process {gone.pid} is gone" in shown.stdout
+    (run / "run.json").write_text(json.dumps({**info, "pid": os.getpid()}))  # still running
+    assert "is gone" not in runner.invoke(app, ["show", str(run)]).stdout
 
 
 def test_a_duration_too_long_to_hold_is_bad_input(experiments: Path, tmp_path: Path) -> None:

@@ -234,3 +234,10 @@ def test_compare_refuses_bad_input(runs: tuple[Path, Path], tmp_path: Path, args
     assert result.exit_code == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.output
     assert not (tmp_path / "o").exists()
+
+
+def test_a_seed_read_back_as_a_float_keeps_every_digit() -> None:
+    # summary.csv's numeric columns come back as floats: `show` printed seed 3757552657 as 3.75755e+09.
+    assert format_value(3757552657.0) == "3757552657"
+    assert format_value(0.0012697) == "0.0012697" and format_value(2.5) == "2.5"
+    assert format_value(1e20) == "1e+20"  # (beyond what a float holds exactly: as before)
