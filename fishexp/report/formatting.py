@@ -51,8 +51,9 @@ def format_value(value: Any) -> str:
     if isinstance(value, bool | np.bool_):
         return str(bool(value))
     if isinstance(value, float | np.floating):
-        if float(value).is_integer() and 1e6 <= abs(value) < 2**53:
-            return str(int(value))  # a seed or a count read back as a float: every digit
+        number = float(value)
+        if number.is_integer() and 1e6 <= abs(number) < 2**53:
+            return str(int(number))  # a seed or a count read back as a float: every digit
         return f"{value:.6g}"
     return str(value)
 

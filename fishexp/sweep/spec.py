@@ -100,6 +100,10 @@ def load_sweep(path: Path | str) -> Sweep:
         spec = SweepSpec.model_validate(data)
     except ValidationError as exc:
         raise InputError(format_errors(exc, str(path), data, lines)) from None
+    both = [k for k in spec.zip_ if k in spec.grid]
+    if both:  # (the product of the two failed later with "columns of unequal length", exit 1)
+        raise InputError([f"{path}:{lines.get(('zip', k), 1)}: zip.{k}: also a key of grid (vary a key "
+                          "in one of them)" for k in both])
     base_path = (path.parent / spec.base).resolve()
     base, base_lines = read_yaml(base_path)
 
@@ -153,8 +157,32 @@ def load_sweep(path: Path | str) -> Sweep:
                         problems.append(f"{path}: case {index} ({where}): {problem}")
                 continue
             cases.append(Case(index, overrides, resolved))
+    problems += _repeated_cases(cases, spec, path, lines)
     if problems:
         raise InputError(problems)
     return Sweep(spec, path, base_path, cases)
+
+
+def _repeated_cases(cases: list[Case], spec: SweepSpec, path: Path, lines: dict[Any, int]) -> list[str]:
+    """Cases that are the same run as an earlier one (a value repeated in a list, or two values
+    that resolve alike): two workers raced into one case directory and the summary listed it
+    twice. Reported at the list that repeats a value, else at the first swept key."""
+    first: dict[str, Case] = {}
+    found = []
+    for case in cases:
+        if case.key not in first:
+            first[case.key] = case
+            continue
+        earlier = first[case.key]
+        swept = [("grid", k, v) for k, v in spec.grid.items()] + [("zip", k, v) for k, v in spec.zip_.items()]
+        repeating = [(sec, k) for sec, k, v in swept if len({repr(x) for x in v}) < len(v)]
+        section, key = repeating[0] if repeating else swept[0][:2]
+        found.append(f"{path}:{lines.get((section, key), 1)}: {section}.{key}: case {case.index} "
+                     f"({_where(case)}) is the same run as case {earlier.index} ({_where(earlier)})")
+    return found
+
+
+def _where(case: Case) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in case.overrides.items())
 
 

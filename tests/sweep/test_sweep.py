@@ -251,6 +251,25 @@ def test_validate_checks_a_sweep_file_and_a_spec_is_not_a_sweep(experiments: Pat
     assert "an experiment spec, not a sweep file" in line
 
 
+@pytest.mark.parametrize(("grid", "problem"), [
+    ("  plan.harmonics: [4, 4]\n", "5: grid.plan.harmonics: case 1 (plan.harmonics=4) is the same run as "
+                                   "case 0 (plan.harmonics=4)"),
+    ("  plan.dt: [0.1, 0.10]\n", "5: grid.plan.dt: case 1 (plan.dt=0.1) is the same run as case 0"),
+    ("  plan.harmonics: [4]\nzip:\n  plan.harmonics: [5]\n",
+     "7: zip.plan.harmonics: also a key of grid (vary a key in one of them)"),
+], ids=["repeated-value", "same-value", "grid-and-zip"])
+def test_a_sweep_whose_cases_collide_is_bad_input(tmp_path: Path, grid: str, problem: str) -> None:
+    # Two cases of one run raced into one directory (the summary listed it twice); a key in both
+    # grid and zip validated, then the sweep failed with "columns of unequal length", exit 1.
+    sweep = smoke_sweep(tmp_path, grid)
+    for args in (["validate", str(sweep)], ["sweep", str(sweep), "--out", str(tmp_path / "out"), "-q"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2
+        (line,) = [x for x in result.stderr.splitlines() if x.strip()]
+        assert line.startswith(f"error: {sweep}:{problem}"), line
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_finished_case_with_a_damaged_metrics_file_runs_again_on_resume(tmp_path: Path) -> None:
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n")
     sweep.write_text(sweep.read_text().replace("command: run", "command: plan"))
