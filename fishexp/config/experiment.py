@@ -91,6 +91,12 @@ class ExperimentSpec(Spec):
             found.append(at_path("plan.initial_state.X", f"{s.X} is outside the domain [0, {L1}]"))
         if not (0 <= s.Y <= L2):
             found.append(at_path("plan.initial_state.Y", f"{s.Y} is outside the domain [0, {L2}]"))
+        off = self.track.initial_offset  # the plant starts there: inside the tank too
+        for axis, start, L in (("X", s.X, L1), ("Y", s.Y, L2)):
+            at = start + getattr(off, axis)
+            if 0 <= start <= L and not 0 <= at <= L:
+                found.append(at_path(f"track.initial_offset.{axis}", f"the plant would start at {axis} = "
+                                     f"{at:.6g} m, outside the domain [0, {L}]"))
         c = self.constraints
         if not c.alpha0_deg[0] <= s.alpha0_deg <= c.alpha0_deg[1]:
             found.append(at_path("plan.initial_state.alpha0_deg",

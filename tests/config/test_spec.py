@@ -79,6 +79,8 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("plan:\n  bogus: 3\n", 2, "plan.bogus", "unknown key"),
         ("model:\n  preset: literal\n", 2, "model.preset", "paper_literal"),
         ("plan:\n  initial_state:\n    X: 9\n", 3, "plan.initial_state.X", "outside the domain"),
+        ("track:\n  initial_offset: {X: 1.0e6}\n", 2, "track.initial_offset.X",
+         "the plant would start at X = 1e+06 m, outside the domain"),  # (was run, RMSE 1e6 m)
         ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
         ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
