@@ -31,20 +31,56 @@ def _construct_mapping(loader: UniqueKeyLoader, node: yaml.MappingNode, deep: bo
 UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
-def _line_map(node: yaml.Node | None, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], int]:
-    """Map every key path of a YAML node tree to its 1-based line."""
+def _line_map(node: yaml.Node | None, prefix: tuple[str, ...] = (),
+              seen: set[int] | None = None) -> dict[tuple[str, ...], int]:
+    """Map every key path of a YAML node tree to its 1-based line. A node reached again through
+    an alias is not walked again (its keys have their lines under the anchor's path): nested
+    aliases of aliases would make the walk exponential (a "billion laughs" file hung)."""
+    seen = set() if seen is None else seen
     lines: dict[tuple[str, ...], int] = {}
+    if id(node) in seen:
+        return lines
+    seen.add(id(node))
     if isinstance(node, yaml.MappingNode):
         for key_node, value_node in node.value:
             path = (*prefix, str(key_node.value))
             lines[path] = key_node.start_mark.line + 1
-            lines.update(_line_map(value_node, path))
+            lines.update(_line_map(value_node, path, seen))
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
             path = (*prefix, str(i))
             lines[path] = item.start_mark.line + 1
-            lines.update(_line_map(item, path))
+            lines.update(_line_map(item, path, seen))
     return lines
+
+
+def _cycle_line(root: yaml.Node | None) -> int | None:
+    """The line of a node that contains itself through an alias, or None (iterative: a deep
+    but finite nesting must not overflow here either)."""
+    if root is None:
+        return None
+    on_path: set[int] = set()
+    done: set[int] = set()  # (a node shared through aliases is walked once)
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, leaving = stack.pop()
+        if leaving:
+            on_path.discard(id(node))
+            done.add(id(node))
+            continue
+        if id(node) in on_path:
+            return int(node.start_mark.line) + 1
+        if id(node) in done:
+            continue
+        if isinstance(node, yaml.SequenceNode | yaml.MappingNode):
+            on_path.add(id(node))
+            stack.append((node, True))
+            if isinstance(node, yaml.SequenceNode):
+                children = node.value
+            else:
+                children = [c for pair in node.value for c in pair]
+            stack.extend((child, False) for child in children)
+    return None
 
 
 def yaml_problem(exc: yaml.YAMLError) -> tuple[str, str]:
@@ -77,6 +113,12 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple[str, ...], int]]:
     except yaml.YAMLError as exc:
         line, problem = yaml_problem(exc)
         raise InputError(f"{path}:{line} YAML error: {problem}") from None
+    except RecursionError:  # (thousands of nested brackets: was a RecursionError, exit 1)
+        raise InputError(f"{path}:1: YAML error: nested too deeply") from None
+    cycle = _cycle_line(node)
+    if cycle is not None:  # `a: &a [*a]`: every later walk of the data would recurse for ever
+        raise InputError(f"{path}:{cycle}: YAML error: an alias inside the node it refers to "
+                         "(a recursive structure)")
     if data is None:
         raise InputError(f"{path}:1: the file is empty; expected a mapping of spec keys")
     if not isinstance(data, dict):

@@ -157,12 +157,24 @@ def test_several_problems_are_all_reported(tmp_path: Path) -> None:
     ("text", "words"),
     [("", "empty"), ("plan: [1\n", "YAML error"),
      ("a: !!python/object/apply:os.system [ls]\n", "not allowed"),
-     ("- 1\n- 2\n", "expected a mapping"), ("seed: 1\nseed: 2\n", "duplicate key")],
+     ("- 1\n- 2\n", "expected a mapping"), ("seed: 1\nseed: 2\n", "duplicate key"),
+     # (these two were a RecursionError, exit 1, with no file or line)
+     ("name: t\na: &a [*a]\n", ":2: YAML error: an alias inside the node it refers to"),
+     ("plan: " + "[" * 5000 + "]" * 5000 + "\n", ":1: YAML error: nested too deeply")],
+    ids=["empty", "syntax", "tag", "list", "duplicate", "recursive", "deep"],
 )
 def test_bad_yaml_is_one_clear_line(tmp_path: Path, text: str, words: str) -> None:
     found = problems(write(tmp_path, text))
     assert len(found) == 1 and words in found[0]
     assert found[0].startswith(str(tmp_path / "spec.yaml"))
+
+
+def test_aliases_of_aliases_are_read_once(tmp_path: Path) -> None:
+    # A "billion laughs" file (25 levels of 9 aliases): the key-to-line walk hung on it.
+    lines = ["name: t", "l0: &l0 [x, x, x, x, x, x, x, x, x]"]
+    lines += [f"l{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * 9) + "]" for i in range(1, 25)]
+    found = problems(write(tmp_path, "\n".join(lines) + "\n"))
+    assert len(found) == 25 and found[0].endswith(":2: l0: unknown key")
 
 
 def test_missing_file(tmp_path: Path) -> None:
