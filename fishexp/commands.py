@@ -7,6 +7,7 @@ exit codes.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -371,6 +372,24 @@ def plot(run_dir: Path) -> list[Path]:
     if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
         raise InputError(f"{run_dir}: not a run, sweep or compare directory "
                          "(no config.yaml and run.json, sweep.yaml, or compare.csv)")
-    files = report.draw(run_dir)
-    report.write_run_report(run_dir)
+    from fishexp.rundir import read_json
+
+    info = read_json(run_dir / "run.json")
+    if info.get("status") == "ok":  # (a failed run may lack them: its figures are what it has)
+        for name in RUN_DATA.get(str(info.get("command")), ()):
+            if not (run_dir / name).is_file():  # (drew the rest: stale figures in the report)
+                raise InputError(f"{run_dir / name}: missing (a finished fishexp {info.get('command')} "
+                                 "holds it): its figures cannot be drawn")
+    try:
+        files = report.draw(run_dir)
+        report.write_run_report(run_dir)
+    except OSError as exc:  # a directory the user may not write to: bad input, as for run/plan
+        if not (isinstance(exc, PermissionError) or exc.errno == errno.EROFS):
+            raise
+        raise InputError(f"{exc.filename or run_dir}: cannot write the figures: {exc.strerror}") from None
     return files
+
+
+#: The files a finished run of each command holds (``plot`` refuses to draw without them).
+RUN_DATA = {"run": ("plan.csv", "track.csv"), "plan": ("plan.csv",), "track": ("track.csv",),
+            "simulate": ("simulation.csv",), "explore": ("explore.csv",)}

@@ -336,6 +336,33 @@ def test_show_says_when_an_ok_run_has_lost_its_metrics(experiments: Path, tmp_pa
     assert shown.exit_code == 0 and f"no metrics: {out / 'metrics.json'} is missing" in shown.stdout
 
 
+def test_plot_refuses_a_run_that_lost_its_data_and_a_directory_it_cannot_write(
+        experiments: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "run"
+    plan = runner.invoke(app, ["plan", str(experiments / "smoke.yaml"), "--out", str(out), "-q",
+                               "--set", "plan.max_iterations=2"])
+    assert plan.exit_code == 0, plan.output
+    drawn = (out / "figures" / "plan.png").stat().st_mtime_ns
+    (out / "plan.csv").rename(out / "kept.csv")  # (plot drew the rest: exit 0, stale figures)
+    result = runner.invoke(app, ["plot", str(out)])
+    assert result.exit_code == 2
+    said = (f"error: {out / 'plan.csv'}: missing (a finished fishexp plan holds it): its figures "
+            "cannot be drawn")
+    assert result.stderr.strip() == said
+    assert (out / "figures" / "plan.png").stat().st_mtime_ns == drawn
+    (out / "kept.csv").rename(out / "plan.csv")
+    import fishexp.report
+
+    def read_only(run_dir: Path, animation: bool | None = None) -> list[Path]:
+        raise OSError(30, "Read-only file system", str(run_dir / "figures" / "plan.png"))
+
+    monkeypatch.setattr(fishexp.report, "draw", read_only)
+    result = runner.invoke(app, ["plot", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == f"error: {out / 'figures' / 'plan.png'}: cannot write the figures: " \
+        "Read-only file system"
+
+
 def test_show_says_when_a_running_run_has_lost_its_process(tmp_path: Path) -> None:
     import socket
 
