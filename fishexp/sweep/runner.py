@@ -7,6 +7,7 @@ skips exactly the finished cases and starts the others afresh.
 
 from __future__ import annotations
 
+import hashlib
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -38,19 +39,28 @@ def prepare_out(sweep: Sweep, out: Path) -> None:
     import yaml
 
     resolved = sweep.resolved()
+    # The cases' keys hash their resolved specs: a base spec edited since changes them all, and
+    # a resume ran every case again beside the old ones (the sweep.yaml of before compared equal).
+    digest = hashlib.sha256(",".join(sorted(c.key for c in sweep.cases)).encode()).hexdigest()[:12]
     marker = out / "sweep.yaml"
+    before = None
     if marker.exists():
         try:
             previous = yaml.safe_load(marker.read_text())
         except yaml.YAMLError:
             previous = None
+        before = previous.pop("cases_digest", None) if isinstance(previous, dict) else None
         if previous != resolved:
             raise InputError(f"{out}: holds a different sweep (its sweep.yaml differs); choose another --out")
+        if before is not None and before != digest:  # (None: a sweep.yaml of before the digest)
+            raise InputError(f"{out}: holds this sweep's cases on another version of its base spec "
+                             f"({sweep.base_path} changed since: no case would resume); choose another --out")
     elif out.exists() and any(out.iterdir()):
         raise InputError(f"{out}: exists and is not a sweep directory; choose another --out")
+    resolved["cases_digest"] = digest
     (out / "cases").mkdir(parents=True, exist_ok=True)
     (out / STOP_MARKER).unlink(missing_ok=True)
-    if not marker.exists():
+    if before is None:  # a new sweep directory, or one of before the digest: written with it
         atomic_write_text(marker, yaml.safe_dump(resolved, sort_keys=False))
 
 

@@ -35,6 +35,8 @@ class SweepSpec(NoBoolAsNumber):
     zip_: dict[str, list[Any]] = Field(default_factory=dict, alias="zip",
                                        description="keys varied together (equal lengths)")
     repeats: int = Field(1, ge=1, description="repeats per case, seeds from SeedSequence(seed).spawn")
+    cases_digest: str | None = Field(None, description="what fishexp writes into a sweep directory's "
+                                     "sweep.yaml (a hash of its cases); ignored in a sweep file")
 
     @field_validator("grid", "zip_")
     @classmethod
@@ -84,7 +86,7 @@ class Sweep:
         return keys
 
     def resolved(self) -> dict[str, Any]:
-        data = self.spec.model_dump(by_alias=True)
+        data = self.spec.model_dump(by_alias=True, exclude={"cases_digest"})
         data["base"] = str(self.base_path)
         return data
 

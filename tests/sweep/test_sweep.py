@@ -270,6 +270,30 @@ def test_a_sweep_whose_cases_collide_is_bad_input(tmp_path: Path, grid: str, pro
     assert not (tmp_path / "out").exists()
 
 
+def test_a_resume_after_the_base_spec_changed_is_refused(tmp_path: Path) -> None:
+    # The cases' keys hash their resolved specs: all of them ran again beside the old ones.
+    base = tmp_path / "base.yaml"
+    base.write_text((REPO / "experiments" / "smoke.yaml").read_text())
+    sweep = tmp_path / "sw.yaml"
+    sweep.write_text("name: sw\nbase: base.yaml\ncommand: plan\ngrid:\n  plan.ergodic_weight: [10.0, 20.0]\n"
+                     "  plan.max_iterations: [2]\n")
+    out = tmp_path / "out"
+    args = ["sweep", str(sweep), "--workers", "1", "--out", str(out), "-q"]
+    assert runner.invoke(app, args).exit_code == 0
+    cases = sorted(p.name for p in (out / "cases").iterdir())
+    # A sweep directory of before this check (no digest) still resumes.
+    marker = out / "sweep.yaml"
+    marker.write_text("".join(x for x in marker.read_text().splitlines(True) if "cases_digest" not in x))
+    assert runner.invoke(app, args).exit_code == 0
+    base.write_text(base.read_text().replace("name: smoke", "name: smoke-edited"))
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    assert result.stderr.strip() == (f"error: {out}: holds this sweep's cases on another version of its "
+                                     f"base spec ({base} changed since: no case would resume); choose "
+                                     "another --out")
+    assert sorted(p.name for p in (out / "cases").iterdir()) == cases
+
+
 def test_a_finished_case_with_a_damaged_metrics_file_runs_again_on_resume(tmp_path: Path) -> None:
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n")
     sweep.write_text(sweep.read_text().replace("command: run", "command: plan"))
