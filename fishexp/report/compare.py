@@ -57,8 +57,15 @@ def compare_runs(dirs: list[Path]) -> Comparison:
     if len(dirs) < 2:
         raise InputError(f"compare needs at least two run directories, got {len(dirs)}")
     paths = tuple(Path(d) for d in dirs)
+    seen: dict[Path, Path] = {}
+    for p in paths:  # (the same run twice: one column fewer than the header in compare.csv)
+        if p.resolve() in seen:
+            raise InputError(f"{p}: given twice (as {seen[p.resolve()]}): compare needs distinct runs")
+        seen[p.resolve()] = p
     infos, metrics, configs = [], [], []
     for p in paths:
+        if (p / "compare.csv").is_file():
+            raise InputError(f"{p}: a comparison, not a run: compare the runs it lists (its run.json)")
         if not (p / "run.json").is_file() or not (p / "config.yaml").is_file():
             raise InputError(f"{p}: not a run directory (no run.json or config.yaml)")
         infos.append(read_json(p / "run.json"))

@@ -236,6 +236,17 @@ def test_compare_refuses_bad_input(runs: tuple[Path, Path], tmp_path: Path, args
     assert not (tmp_path / "o").exists()
 
 
+def test_compare_refuses_a_run_given_twice_and_a_comparison(runs: tuple[Path, Path], tmp_path: Path) -> None:
+    twice = runner.invoke(app, ["compare", str(runs[0]), f"{runs[0]}/", "--out", str(tmp_path / "o")])
+    assert twice.exit_code == 2 and "given twice" in twice.stderr  # (compare.csv lost a column)
+    assert runner.invoke(app, ["compare", *map(str, runs), "--out", str(tmp_path / "c")]).exit_code == 0
+    nested = runner.invoke(app, ["compare", str(tmp_path / "c"), str(runs[0]), "--out", str(tmp_path / "o")])
+    assert nested.exit_code == 2
+    assert nested.stderr.strip() == (f"error: {tmp_path / 'c'}: a comparison, not a run: compare the runs "
+                                     "it lists (its run.json)")
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_seed_read_back_as_a_float_keeps_every_digit() -> None:
     # summary.csv's numeric columns come back as floats: `show` printed seed 3757552657 as 3.75755e+09.
     assert format_value(3757552657.0) == "3757552657"
