@@ -117,7 +117,8 @@ def _echo(quiet: bool) -> Callable[[str], None]:
 
 
 @app.command()
-def validate(spec: SpecArg, set_: SetOpt = None, out: OutOpt = None) -> None:
+def validate(spec: SpecArg, set_: SetOpt = None, out: Annotated[Path | None, typer.Option(
+        "--out", help="Accepted and ignored (validate writes nothing).")] = None) -> None:
     """Check a spec or a sweep file (every case): exit 0, or one line per problem and exit 2.
 
     A problem reads FILE:LINE: key.path: message; a spec with a field section is checked for explore too.
@@ -223,7 +224,8 @@ def sweep(
 @app.command()
 def show(
     run_dir: Annotated[Path, typer.Argument(help="A run or sweep directory.", show_default=False)],
-    sort: Annotated[str | None, typer.Option(help="Sort a sweep's cases by this metric.")] = None,
+    sort: Annotated[str | None, typer.Option(
+        help="Sort a sweep's cases by this column of summary.csv, lowest first (missing last).")] = None,
     all_columns: Annotated[bool, typer.Option("--all", help="Every metric column of a sweep.")] = False,
 ) -> None:
     """Summary of a run (status and metrics) or of a sweep (one row per case, main metrics)."""
@@ -238,7 +240,8 @@ RunDirArg = Annotated[Path, typer.Argument(help="A run or sweep directory.", sho
 @app.command()
 def compare(
     run_dirs: Annotated[list[Path], typer.Argument(help="Two or more run directories.", show_default=False)],
-    out: OutOpt = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Directory to create (default results/<stamp>-compare); never overwritten.")] = None,
 ) -> None:
     """Runs side by side: metrics with differences, differing config keys, overlaid paths."""
     from fishexp import commands

@@ -306,6 +306,9 @@ def show(run_dir: Path, sort: str | None = None, all_columns: bool = False) -> N
         return
     if not (run_dir / "run.json").is_file():
         raise InputError(f"{run_dir}: not a run or sweep directory (no run.json or summary.csv)")
+    if sort is not None or all_columns:  # (were ignored without a word)
+        flag = f"--sort {sort}" if sort is not None else "--all"
+        raise InputError(f"{flag}: {run_dir} is a run, not a sweep (its metrics are one table already)")
     info = read_json(run_dir / "run.json")
     console.print(f"[bold]{run_dir}[/]: {_status_line(info)}")
     metrics_path = run_dir / "metrics.json"

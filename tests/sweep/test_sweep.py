@@ -225,6 +225,8 @@ def test_show_and_plot_a_sweep_and_a_run(tmp_path: Path) -> None:
     assert (case / "figures" / "tracking.png").is_file()
     assert "track.rmse_position" in runner.invoke(app, ["show", str(case)]).output
     assert runner.invoke(app, ["show", str(tmp_path)]).exit_code == 2
+    sorted_run = runner.invoke(app, ["show", str(case), "--sort", "plan.ergodic_metric"])  # (was ignored)
+    assert sorted_run.exit_code == 2 and "is a run, not a sweep" in sorted_run.stderr
 
 
 def test_summary_keeps_integers_and_writes_flags_as_0_or_1() -> None:
