@@ -92,12 +92,17 @@ class _Book:
             return
         if result["status"] == "interrupted" and not case_dir.exists():
             return  # stopped before it wrote anything: still pending, as the queued ones
-        status = read_run_status(case_dir) if result["status"] == "ok" else result["status"]
+        on_disk = read_run_status(case_dir)
+        # A Ctrl-C landing after the case wrote `ok` (as its catching block closed) interrupts no
+        # work: the case stands, as its run.json says (the summary said interrupted).
+        status = on_disk if result["status"] == "ok" or on_disk == "ok" else result["status"]
         status = status if status in ("ok", "interrupted") else "failed"
+        error = None
+        if status != "ok":
+            error = result.get("error") or _read_json(case_dir / "run.json").get("error")
         self.rows[case.key] = {
             "status": status, "flat": flatten(result.get("metrics") or _read_json(case_dir / "metrics.json")),
-            "error": result.get("error") or _read_json(case_dir / "run.json").get("error"),
-            "skipped": False, "wall_time_s": result.get("wall_time_s")}
+            "error": error, "skipped": False, "wall_time_s": result.get("wall_time_s")}
         if status == "ok":
             self.done += 1
         elif status == "failed":

@@ -310,3 +310,28 @@ def test_a_finished_case_with_a_damaged_metrics_file_runs_again_on_resume(tmp_pa
     assert (kept / "run.json").stat().st_mtime_ns == untouched
     summary = read_csv(out / "summary.csv")
     assert list(summary["status"]) == ["ok", "ok"] and not np.isnan(summary["plan.ergodic_metric"]).any()
+
+
+def test_a_case_that_finished_as_the_interrupt_came_is_recorded_as_it_ended(tmp_path: Path) -> None:
+    # Ctrl-C landing after the case wrote `ok` (while its handler block closed): the worker
+    # answered "interrupted" and summary.csv said so against the case's own run.json.
+    import json
+
+    from fishexp.sweep.runner import _Book
+
+    sweep = load_sweep(smoke_sweep(tmp_path))
+    out = tmp_path / "out"
+    case = sweep.cases[0]
+    case_dir = out / "cases" / case.key
+    case_dir.mkdir(parents=True)
+    (case_dir / "run.json").write_text(json.dumps({"status": "ok", "error": None}))
+    (case_dir / "metrics.json").write_text(json.dumps({"plan": {"objective": 0.5}}))
+    book = _Book(sweep, out, None)
+    book.record(case, {"status": "interrupted", "metrics": {}, "error": "interrupted (Ctrl-C)"})
+    row = book.rows[case.key]
+    assert row["status"] == "ok" and row["error"] is None and row["flat"]["plan.objective"] == 0.5
+    other = sweep.cases[1]  # one truly interrupted stays so
+    (out / "cases" / other.key).mkdir()
+    (out / "cases" / other.key / "run.json").write_text(json.dumps({"status": "interrupted", "error": "x"}))
+    book.record(other, {"status": "interrupted", "metrics": {}, "error": "interrupted (Ctrl-C)"})
+    assert book.rows[other.key]["status"] == "interrupted"
