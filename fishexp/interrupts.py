@@ -12,6 +12,7 @@ and raise ``KeyboardInterrupt`` there. A signal is process-wide, so the request 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import signal
 import sys
 import threading
@@ -46,7 +47,10 @@ def catching() -> Iterator[None]:
     # `kill PID` (SIGTERM: a batch scheduler's time limit, a service stopping) as Ctrl-C: the
     # run is marked interrupted and a sweep stops its workers; by default it died on the spot,
     # its run.json `running` for good and the sweep's workers left running on their own.
-    previous_term = signal.signal(signal.SIGTERM, _handler)
+    # Only in the top process: a sweep's pool workers (and Dask's) must die on the SIGTERM of
+    # their pool's terminate(), or a broken pool left them running (a review, killing the group).
+    top = multiprocessing.parent_process() is None
+    previous_term = signal.signal(signal.SIGTERM, _handler) if top else None
     hook = sys.unraisablehook
     sys.unraisablehook = _quiet_unraisable(hook)
     if _DEPTH[0] == 0:
@@ -57,7 +61,8 @@ def catching() -> Iterator[None]:
     finally:
         _DEPTH[0] -= 1
         signal.signal(signal.SIGINT, previous)
-        signal.signal(signal.SIGTERM, previous_term)
+        if previous_term is not None:
+            signal.signal(signal.SIGTERM, previous_term)
         sys.unraisablehook = hook
         if _DEPTH[0] == 0:
             _REQUESTED.clear()

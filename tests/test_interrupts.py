@@ -127,3 +127,25 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
     assert rerun.returncode == 0, rerun.stderr
     assert list(read_csv(out / "summary.csv")["status"]) == ["ok"] * 4
     assert {k: (out / "cases" / k / "run.json").stat().st_mtime_ns for k in finished} == before
+
+
+def test_sigterm_to_a_pooled_sweep_s_whole_group_stops_it_and_a_rerun_resumes(tmp_path: Path) -> None:
+    # (systemd, a batch scheduler: `kill -- -PGID`) The workers die at once with their pool (an
+    # interrupt handler of their own kept them alive, orphaned, and the summary said failed).
+    sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
+                                  "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
+    out = tmp_path / "out"
+    cmd = [*FISHEXP, "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"]
+    proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=_as_from_a_terminal,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait(lambda: (out / "cases").is_dir() and "running" in [_status(d) for d in (out / "cases").glob("*")])
+    t0 = time.time()
+    code, err = _ctrl_c(proc, group=True, sig=signal.SIGTERM)
+    assert code == 130 and "Traceback" not in err, err
+    _wait(lambda: _group_gone(proc.pid), timeout=30)
+    assert time.time() - t0 < 20  # (31 s with the workers handling it)
+    summary = read_csv(out / "summary.csv")
+    assert "failed" not in set(summary["status"]), summary["status"]
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert list(read_csv(out / "summary.csv")["status"]) == ["ok"] * 4

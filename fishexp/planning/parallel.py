@@ -97,12 +97,12 @@ def _child(fn: Callable[[Any], Any], items: Sequence[Any], counter: _Counter, fd
 
 
 def _fork() -> int:
-    """``os.fork()`` with the child ignoring SIGINT from its first instruction: Ctrl-C is the
-    parent's to handle. SIGINT is blocked across the fork, so a Ctrl-C cannot land in the child
-    before it ignores it (a KeyboardInterrupt there would unwind the parent's call stack in the
-    child, which would go on as a second copy of the command); in the parent it is delivered
-    when the mask lifts."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    """``os.fork()`` with the child ignoring SIGINT from its first instruction (and SIGTERM at its
+    default): Ctrl-C is the parent's to handle. Both are blocked across the fork, so a Ctrl-C
+    cannot land in the child before it ignores it (a KeyboardInterrupt there would unwind the
+    parent's call stack in the child, which would go on as a second copy of the command); in the
+    parent it is delivered when the mask lifts."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         # Python >= 3.12 warns on fork in a process with threads. Ours are OpenBLAS's pool (its
         # own atfork handlers stop and restart it) and, under the CLI, rich's refresh thread,
@@ -112,6 +112,8 @@ def _fork() -> int:
             pid = os.fork()
         if pid == 0:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+            # (the parent's SIGTERM handler, fishexp.interrupts, is the parent's: a child dies)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
         return pid
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)

@@ -96,9 +96,10 @@ def local_pool(workers: int) -> Any:
                                   initializer=warm_worker)
 
 
-def interrupt_pool(pool: Any) -> None:
+def interrupt_pool(pool: Any) -> list[Any]:
     """Stop a pool after Ctrl-C: drop the queued cases and interrupt the running ones (their
-    workers may not have seen the signal when it was sent to this process only)."""
+    workers may not have seen the signal when it was sent to this process only); returns the
+    worker processes."""
     # ProcessPoolExecutor exposes no public list of its workers (and drops it on shutdown).
     procs = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
@@ -107,6 +108,7 @@ def interrupt_pool(pool: Any) -> None:
             os.kill(proc.pid, signal.SIGINT)
         except (OSError, AttributeError):
             pass
+    return procs
 
 
 def dask_client(address: str) -> Any:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
@@ -208,14 +209,19 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
             interrupts.check()
     except KeyboardInterrupt:
         (book.out / STOP_MARKER).touch()
-        interrupt_pool(pool)
+        procs = interrupt_pool(pool)
         running = [f for f in futures if f not in recorded and not f.cancelled()]
-        try:
-            for future in cf.as_completed(running, timeout=INTERRUPT_GRACE_S):
-                book.record(futures[future], future_result(future))
+        waiting, deadline = set(running), time.monotonic() + INTERRUPT_GRACE_S
+        while waiting and time.monotonic() < deadline:
+            done, waiting = cf.wait(waiting, timeout=0.2)
+            for future in done:
+                if future.exception() is not None:  # its worker died with the pool: its run.json
+                    _record_from_disk(book, futures[future])  # says how far the case got
+                else:
+                    book.record(futures[future], future_result(future))
                 recorded.add(future)
-        except cf.TimeoutError:
-            pass
+            if not any(p.is_alive() for p in procs):  # (a SIGTERM to the group: no one to answer)
+                break
         for future in running:  # not back in time: the case's own run.json says how it ended
             if future not in recorded:
                 _record_from_disk(book, futures[future])
