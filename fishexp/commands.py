@@ -195,10 +195,20 @@ def validate(path: Path, overrides: list[str]) -> str:
     for item in overrides:
         key, _, value = item.partition("=")
         if key.strip().split(".")[0] == "field":
-            exploring = not (key.strip() == "field" and value.strip() in {"null", "~", ""})
+            exploring = not (key.strip() == "field" and _yaml_null(value))
     s = load_spec(path, overrides, command="explore" if exploring else None)
     return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
             f"track {s.track.solver}/{s.track.inputs})")
+
+
+def _yaml_null(text: str) -> bool:
+    """Whether a ``--set`` value is YAML's null (``null``, ``Null``, ``NULL``, ``~``, nothing)."""
+    import yaml
+
+    try:
+        return yaml.safe_load(text) is None
+    except yaml.YAMLError:
+        return False
 
 
 def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: str | None,

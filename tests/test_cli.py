@@ -152,7 +152,7 @@ def test_validate_takes_field_null_as_no_field_section(experiments: Path, tmp_pa
     spec = tmp_path / "config.yaml"
     spec.write_text((experiments / "smoke.yaml").read_text() + "\nfield: null\n")
     assert runner.invoke(app, ["validate", str(spec)]).exit_code == 0
-    for sets in (["--set", "field=null"], []):
+    for sets in (["--set", "field=null"], ["--set", "field=NULL"], ["--set", "field=~"], []):
         result = runner.invoke(app, ["validate", str(experiments / "explore.yaml"), *sets])
         assert result.exit_code == 0, result.stderr
 

@@ -96,7 +96,8 @@ class ExperimentSpec(Spec):
             at = start + getattr(off, axis)
             if 0 <= start <= L and not 0 <= at <= L:
                 found.append(at_path(f"track.initial_offset.{axis}", f"the plant would start at {axis} = "
-                                     f"{at:.6g} m, outside the domain [0, {L}]"))
+                                     f"{at:.6g} m (plan.initial_state.{axis} + this), outside the domain "
+                                     f"[0, {L}]"))
         c = self.constraints
         if not c.alpha0_deg[0] <= s.alpha0_deg <= c.alpha0_deg[1]:
             found.append(at_path("plan.initial_state.alpha0_deg",

@@ -54,33 +54,43 @@ def _line_map(node: yaml.Node | None, prefix: tuple[str, ...] = (),
     return lines
 
 
-def _cycle_line(root: yaml.Node | None) -> int | None:
-    """The line of a node that contains itself through an alias, or None (iterative: a deep
-    but finite nesting must not overflow here either)."""
+#: At most this many values once the aliases are expanded (a spec has a few hundred).
+MAX_EXPANDED_NODES = 1_000_000
+
+
+def _cycle_line(root: yaml.Node | None) -> tuple[int | None, int | None]:
+    """The line of a node that contains itself through an alias, and of the first node whose
+    expansion exceeds :data:`MAX_EXPANDED_NODES` (None, None: neither). Iterative: a deep but
+    finite nesting must not overflow here either."""
     if root is None:
-        return None
+        return None, None
     on_path: set[int] = set()
-    done: set[int] = set()  # (a node shared through aliases is walked once)
+    size: dict[int, int] = {}  # expanded values under each node walked (a shared node: once)
     stack: list[tuple[yaml.Node, bool]] = [(root, False)]
     while stack:
         node, leaving = stack.pop()
         if leaving:
             on_path.discard(id(node))
-            done.add(id(node))
+            size[id(node)] = 1 + sum(size[id(c)] for c in _children(node))
+            if size[id(node)] > MAX_EXPANDED_NODES:
+                return None, int(node.start_mark.line) + 1
             continue
         if id(node) in on_path:
-            return int(node.start_mark.line) + 1
-        if id(node) in done:
+            return int(node.start_mark.line) + 1, None
+        if id(node) in size:
             continue
-        if isinstance(node, yaml.SequenceNode | yaml.MappingNode):
-            on_path.add(id(node))
-            stack.append((node, True))
-            if isinstance(node, yaml.SequenceNode):
-                children = node.value
-            else:
-                children = [c for pair in node.value for c in pair]
-            stack.extend((child, False) for child in children)
-    return None
+        on_path.add(id(node))
+        stack.append((node, True))
+        stack.extend((child, False) for child in _children(node))
+    return None, None
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [c for pair in node.value for c in pair]
+    return []
 
 
 def yaml_problem(exc: yaml.YAMLError) -> tuple[str, str]:
@@ -115,10 +125,13 @@ def read_yaml(path: Path) -> tuple[dict[str, Any], dict[tuple[str, ...], int]]:
         raise InputError(f"{path}:{line} YAML error: {problem}") from None
     except RecursionError:  # (thousands of nested brackets: was a RecursionError, exit 1)
         raise InputError(f"{path}:1: YAML error: nested too deeply") from None
-    cycle = _cycle_line(node)
+    cycle, big = _cycle_line(node)
     if cycle is not None:  # `a: &a [*a]`: every later walk of the data would recurse for ever
         raise InputError(f"{path}:{cycle}: YAML error: an alias inside the node it refers to "
                          "(a recursive structure)")
+    if big is not None:  # aliases of aliases: every walk of the data (a sweep's cases) explodes
+        raise InputError(f"{path}:{big}: YAML error: its aliases expand to more than "
+                         f"{MAX_EXPANDED_NODES:,} values")
     if data is None:
         raise InputError(f"{path}:1: the file is empty; expected a mapping of spec keys")
     if not isinstance(data, dict):

@@ -44,7 +44,8 @@ def with_unit(name: str) -> str:
 
 
 def format_value(value: Any) -> str:
-    """A metric as text: floats to 6 significant digits, a null (or NaN) as a dash (e.g. a
+    """A metric as text: floats to 6 significant digits (an integral one of 1e6 or more, e.g. a
+    seed read back from summary.csv, with every digit), a null (or NaN) as a dash (e.g. a
     hotspot never localised), everything else as Python prints it."""
     if value is None or (isinstance(value, float | np.floating) and np.isnan(value)):
         return "\u2014"  # (a sweep's summary.csv holds a null as NaN)

@@ -176,9 +176,15 @@ def _repeated_cases(cases: list[Case], spec: SweepSpec, path: Path, lines: dict[
             first[case.key] = case
             continue
         earlier = first[case.key]
-        swept = [("grid", k, v) for k, v in spec.grid.items()] + [("zip", k, v) for k, v in spec.zip_.items()]
-        repeating = [(sec, k) for sec, k, v in swept if len({repr(x) for x in v}) < len(v)]
-        section, key = repeating[0] if repeating else swept[0][:2]
+        # The key whose values differ between the two (4 and 4.0), else the list repeating a
+        # value, else the first swept key.
+        owner = {k: "grid" for k in spec.grid} | {k: "zip" for k in spec.zip_}
+        differing = [k for k in owner if case.overrides.get(k) != earlier.overrides.get(k)
+                     or type(case.overrides.get(k)) is not type(earlier.overrides.get(k))]
+        lists = spec.grid | spec.zip_
+        repeating = [k for k, v in lists.items() if len({repr(x) for x in v}) < len(v)]
+        key = (differing or repeating or list(owner))[0]
+        section = owner[key]
         found.append(f"{path}:{lines.get((section, key), 1)}: {section}.{key}: case {case.index} "
                      f"({_where(case)}) is the same run as case {earlier.index} ({_where(earlier)})")
     return found

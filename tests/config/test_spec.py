@@ -80,7 +80,7 @@ def test_resolved_config_round_trips(experiments: Path, tmp_path: Path) -> None:
         ("model:\n  preset: literal\n", 2, "model.preset", "paper_literal"),
         ("plan:\n  initial_state:\n    X: 9\n", 3, "plan.initial_state.X", "outside the domain"),
         ("track:\n  initial_offset: {X: 1.0e6}\n", 2, "track.initial_offset.X",
-         "the plant would start at X = 1e+06 m, outside the domain"),  # (was run, RMSE 1e6 m)
+         "the plant would start at X = 1e+06 m (plan.initial_state.X + this), outside the domain"),
         ("constraints:\n  alpha_a_deg: [0, 30]\n", 2, "constraints.alpha_a_deg", "stationary"),
         ("pdf:\n  kind: cone\n", 2, "pdf.kind", "gaussian, mixture, uniform, grid"),
         ("track:\n  sample_time: 0.7\n", 2, "track.sample_time", "does not divide"),
@@ -169,12 +169,16 @@ def test_bad_yaml_is_one_clear_line(tmp_path: Path, text: str, words: str) -> No
     assert found[0].startswith(str(tmp_path / "spec.yaml"))
 
 
-def test_aliases_of_aliases_are_read_once(tmp_path: Path) -> None:
-    # A "billion laughs" file (25 levels of 9 aliases): the key-to-line walk hung on it.
+def test_aliases_of_aliases_are_refused_where_they_explode(tmp_path: Path) -> None:
+    # A "billion laughs" file (25 levels of 9 aliases): validate hung (the key-to-line walk, and
+    # in a sweep file the description of each case).
     lines = ["name: t", "l0: &l0 [x, x, x, x, x, x, x, x, x]"]
     lines += [f"l{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * 9) + "]" for i in range(1, 25)]
     found = problems(write(tmp_path, "\n".join(lines) + "\n"))
-    assert len(found) == 25 and found[0].endswith(":2: l0: unknown key")
+    assert found == [f"{tmp_path / 'spec.yaml'}:8: YAML error: its aliases expand to more than 1,000,000 "
+                     "values"]  # (l6: 9^7 values)
+    few = problems(write(tmp_path, "\n".join(lines[:4]) + "\n"))  # shared, not exploding: read
+    assert [p.split(": ")[1] for p in few] == ["l0", "l1", "l2"]  # (unknown keys, each once)
 
 
 def test_missing_file(tmp_path: Path) -> None:

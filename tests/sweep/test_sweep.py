@@ -259,7 +259,9 @@ def test_validate_checks_a_sweep_file_and_a_spec_is_not_a_sweep(experiments: Pat
     ("  plan.dt: [0.1, 0.10]\n", "5: grid.plan.dt: case 1 (plan.dt=0.1) is the same run as case 0"),
     ("  plan.harmonics: [4]\nzip:\n  plan.harmonics: [5]\n",
      "7: zip.plan.harmonics: also a key of grid (vary a key in one of them)"),
-], ids=["repeated-value", "same-value", "grid-and-zip"])
+    ("  plan.ergodic_weight: [10.0]\n  plan.harmonics: [4, 4.0]\n",  # (blamed the other key)
+     "6: grid.plan.harmonics: case 1 (plan.ergodic_weight=10.0, plan.harmonics=4.0) is the same run"),
+], ids=["repeated-value", "same-value", "grid-and-zip", "int-and-float"])
 def test_a_sweep_whose_cases_collide_is_bad_input(tmp_path: Path, grid: str, problem: str) -> None:
     # Two cases of one run raced into one directory (the summary listed it twice); a key in both
     # grid and zip validated, then the sweep failed with "columns of unequal length", exit 1.
