@@ -180,6 +180,7 @@ def validate(path: Path, overrides: list[str]) -> str:
     the line that says what was checked."""
     from fishexp.config import read_yaml
     from fishexp.config.loading import is_sweep_file
+    from fishexp.config.overrides import apply_overrides
     from fishexp.sweep.spec import load_sweep
 
     data, _ = read_yaml(Path(path))
@@ -191,24 +192,11 @@ def validate(path: Path, overrides: list[str]) -> str:
                 f"{sw.base_path.name})")
     # An exploration's spec (a field section): what fishexp explore would refuse, too (all its
     # problems at once). `field: null` (every run's config.yaml says so) is no field section.
-    exploring = isinstance(data, dict) and data.get("field") is not None
-    for item in overrides:
-        key, _, value = item.partition("=")
-        if key.strip().split(".")[0] == "field":
-            exploring = not (key.strip() == "field" and _yaml_null(value))
+    resolved, _ = apply_overrides(data, overrides)  # (the same reading of --set as load_spec's)
+    exploring = resolved.get("field") is not None
     s = load_spec(path, overrides, command="explore" if exploring else None)
     return (f"{path}: ok ({s.name}: preset {s.model.preset}, plan {s.plan.method}/{s.plan.inputs}, "
             f"track {s.track.solver}/{s.track.inputs})")
-
-
-def _yaml_null(text: str) -> bool:
-    """Whether a ``--set`` value is YAML's null (``null``, ``Null``, ``NULL``, ``~``, nothing)."""
-    import yaml
-
-    try:
-        return yaml.safe_load(text) is None
-    except yaml.YAMLError:
-        return False
 
 
 def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: str | None,

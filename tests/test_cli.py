@@ -157,6 +157,13 @@ def test_validate_takes_field_null_as_no_field_section(experiments: Path, tmp_pa
         assert result.exit_code == 0, result.stderr
 
 
+def test_a_set_value_nested_too_deeply_is_one_line(experiments: Path) -> None:
+    deep = "[" * 600 + "]" * 600  # (a RecursionError, exit 1)
+    result = runner.invoke(app, ["validate", str(experiments / "paper.yaml"), "--set", f"plan.x={deep}"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == "error: --set plan.x: VALUE is nested too deeply"
+
+
 def test_validate_ok(experiments: Path) -> None:
     result = runner.invoke(app, ["validate", str(experiments / "paper.yaml")])
     assert result.exit_code == 0 and "ok" in result.output

@@ -71,6 +71,8 @@ def apply_overrides(
             value = yaml.load(raw, Loader=UniqueKeyLoader)
         except yaml.YAMLError as exc:
             raise InputError(f"--set {item}: VALUE is not valid YAML: {yaml_problem(exc)[1]}") from None
+        except RecursionError:  # (hundreds of nested brackets: was a RecursionError, exit 1)
+            raise InputError(f"--set {key}: VALUE is nested too deeply") from None
         try:
             touched.add(set_dotted(data, key, value))
         except ValueError as exc:
