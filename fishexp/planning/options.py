@@ -90,14 +90,21 @@ class SearchOptions:
         Search from this many intervals on (shorter horizons keep the plain multi-start).
     stages
         ``(harmonics, iterations, survivors)`` per continuation stage, coarse to fine
-        (harmonics capped at the problem's ``K``); the single survivor is then polished at ``K``.
-        The stages' iterations count against ``max_iterations`` (at most ``budget_share`` of it).
-        Six survivors, then three: with four, then two, mixture.yaml from a start in its top
-        corner ended at J 0.00178 instead of 0.00141 (physical.yaml: the same plan either way).
-        Then six, four, two, one (was six, three, one, one): on two cores the extra candidates
-        of the last two stages cost no wall time (:mod:`fishexp.planning.parallel`), and on
-        mixture.yaml from five start states J fell on three (by 2.0-6.6%) and stayed on two;
-        physical.yaml from four: the same plans.
+        (harmonics capped at the problem's ``K``); the last stage's survivors, the finalists,
+        are each polished at ``K`` (on several cores when there are) and the lowest polished
+        plan is kept. The stages' iterations count against ``max_iterations`` (at most
+        ``budget_share`` of it). Which plan wins is a lottery that rounding decides: the
+        start state of mixture.yaml moved by 1e-9 m, or another CPU's BLAS kernels, change the
+        descents' line-search decisions and with them the survivors (the shipped plan was J
+        0.001086 on one AMD EPYC and 0.001494 on another, at the same commit). So the stages
+        are compared over draws (five start states, three 1e-9 perturbations each, one
+        process): twelve, six, two survivors and no K = 20 stage (its candidates polished
+        instead) gave a geometric mean J 0.0014855 against 0.0015401 with six, four, two, one
+        (the previous stages, ending at K = 20) in the same mean time (14.2 s against 14.0 s on
+        two cores), and at the shipped start a median of 0.0012176 over eleven draws against
+        0.0013239 over six; twelve, eight, four, two with the K = 20 stage: 0.0014502 in 17.9 s.
+        physical.yaml: the same plans (geometric mean 0.0007691 against 0.0007686 over three
+        draws).
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
     rank_by
@@ -130,7 +137,7 @@ class SearchOptions:
     """
 
     min_n: int = 200
-    stages: Stages = ((4, 16, 6), (8, 16, 4), (12, 8, 2), (20, 15, 1))
+    stages: Stages = ((4, 16, 12), (8, 16, 6), (12, 8, 2))
     constant_turns: int = 2
     guesses: GuessOptions = GuessOptions()
     rank_by: Literal["full", "stage"] = "full"
@@ -177,7 +184,13 @@ class RiccatiOptions:
     multi_start
         Successive halving over the candidate guesses (longer rounds than ``newton``'s).
     search_stages
-        Long horizons: the global search with these stages before the polish.
+        Long horizons: the global search with these stages before the polish. Two finalists,
+        polished side by side, and 30 iterations a stage (was 40, one finalist): on
+        physical.yaml in 500 iterations, over three 1e-9 rad turns of the start heading (the
+        winner is a lottery that rounding decides, SearchOptions.stages), J 0.0009268,
+        0.0009210, 0.0009285 against 0.0009962, 0.0009345, 0.0010012 (two finalists and 40
+        iterations: 0.0009323, 0.0009345, 0.0010012; 20 iterations: 0.000933, 0.000936,
+        0.000932).
     """
 
     metric: Literal["scaled", "paper"] = "scaled"
@@ -189,7 +202,7 @@ class RiccatiOptions:
     sigma_min: float = 1e-6
     sigma_max: float = 1e6
     multi_start: tuple[tuple[int, int], ...] = ((40, 4), (40, 1))
-    search_stages: Stages = ((4, 40, 4), (8, 40, 2), (12, 40, 1))
+    search_stages: Stages = ((4, 30, 4), (8, 30, 2), (12, 30, 2))
 
 
 @dataclass(frozen=True)

@@ -292,8 +292,8 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     if search.use_search(problem, options):
         # Hook (search.py): coarse-to-fine global search; its winner is polished below with what
         # the stages left of the iteration budget.
-        z_s, w_s, report = search.global_search(problem, options, _Context, _Run)
-        return _polish(ctx, _Run(ctx, z_s, w_s), callback, t0, build_time, report)
+        report = search.global_search(problem, options, _Context, _Run)
+        return _polish(ctx, _best_finalist(ctx, report), callback, t0, build_time, report)
     n_starts = options.n_starts(problem.n_intervals)
     multi = (ctx.newton or ctx.scaled) and options.initial_rates is None and n_starts > 1
     # One start: the lowest-J candidate (as riccati and direct); several: by priority.
@@ -316,6 +316,26 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
             ok = [r for r in runs if r.error is None] or runs
             runs = sorted(ok, key=lambda r: r.objective)[:keep]
     return _polish(ctx, runs[0], callback, t0, build_time, None)
+
+
+def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
+    """The search's finalist whose polish ends lowest: one finalist is returned as it is (its
+    polish reports each iteration live); several are polished here, on several cores when
+    there are (each with what its stages left of the budget), and the winner is marked in the
+    report. Why several: which finalist polishes best is a lottery that rounding decides
+    (SearchOptions.stages)."""
+    runs = [_Run(ctx, f.z, f.w) for f in report.finalists]
+    if len(runs) == 1:
+        return runs[0]
+    budgets = [max(ctx.options.max_iterations - f.iterations, 1) for f in report.finalists]
+    states = parallel.map_ordered(lambda rb: rb[0].advanced(rb[1]), list(zip(runs, budgets, strict=True)),
+                                  parallel.workers(ctx.options.workers))
+    for r, st, f in zip(runs, states, report.finalists, strict=True):
+        vars(r).update(st)
+        report.polished(f.name, r.objective)
+    ok = [i for i, r in enumerate(runs) if r.error is None] or list(range(len(runs)))
+    report.winner = min(ok, key=lambda i: (runs[i].objective, i))
+    return runs[report.winner]
 
 
 def _into_boxes(ctx: _Context, run: _Run) -> None:

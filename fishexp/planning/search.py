@@ -14,9 +14,10 @@ polishes at the problem's ``K``, this module
    objective; the guesses of ``SearchOptions.floored`` (the peak tours) also run with the
    thrust input held above a floor in all but the last stage (``SearchOptions.thrust_floor``:
    no coasting by a peak that the polish cannot end), a guess and its twin in one place;
-3. hands the winner (on the problem's grid) to the caller's polish at ``K``.
+3. hands the last stage's survivors, the finalists (on the problem's grid), to the caller's
+   polish at ``K``, which keeps the best polished plan.
 
-What it did is a :class:`SearchReport`: the winning guess's name and one entry per stage
+What it did is a :class:`SearchReport`: the finalists, the winning guess's name and one entry per stage
 (harmonics, coarsening, iterations, objective at those harmonics, full objective, candidates,
 the thrust floor applied as a fraction of the thrust input's box),
 written to ``metrics.json`` as ``plan.initial_guess``, ``plan.stages``, ...
@@ -82,24 +83,54 @@ class Run(Protocol):
 
 
 @dataclass
-class SearchReport:
-    """What the search did: the winner's name, its stages, every candidate's record."""
+class Finalist:
+    """A survivor of the last stage: its plan on the problem's grid and its lineage."""
 
-    initial_guess: str
+    name: str
+    z: np.ndarray
+    w: np.ndarray
     stages: list[dict[str, Any]]
+
+    @property
+    def iterations(self) -> int:
+        """PTO iterations it spent in the stages (they count against the budget)."""
+        return sum(int(st["iterations"]) for st in self.stages)
+
+
+@dataclass
+class SearchReport:
+    """What the search did: its finalists (best first), every candidate's record, and which
+    finalist the polish chose (``winner``)."""
+
+    finalists: list[Finalist]
     candidates: list[dict[str, Any]]
     time_s: float
     compile_time_s: float
+    winner: int = 0
+
+    @property
+    def initial_guess(self) -> str:
+        return self.finalists[self.winner].name
+
+    @property
+    def stages(self) -> list[dict[str, Any]]:
+        return self.finalists[self.winner].stages
 
     @property
     def iterations(self) -> int:
         """PTO iterations the winner spent in the stages (they count against the budget)."""
-        return sum(int(st["iterations"]) for st in self.stages)
+        return self.finalists[self.winner].iterations
+
+    def polished(self, name: str, objective: float) -> None:
+        """Record a finalist's objective after its polish in its candidate record."""
+        for c in self.candidates:
+            if c["guess"] == name:
+                c["objective_polished"] = float(objective)
 
     def metrics(self) -> dict[str, Any]:
         return {"initial_guess": self.initial_guess, "stages": self.stages,
                 "search_iterations": self.iterations, "search_candidates": self.candidates,
-                "search_time_s": self.time_s}
+                "search_finalists": [f.name for f in self.finalists], "search_time_s": self.time_s}
 
 
 def search_options(options: PtoOptions) -> SearchOptions:
@@ -251,9 +282,9 @@ def global_search(
     options: PtoOptions,
     new_context: Callable[[PlanProblem, PtoOptions], Context],
     new_run: Callable[[Any, np.ndarray, np.ndarray], Run],
-) -> tuple[np.ndarray, np.ndarray, SearchReport]:
-    """The continuation / successive-halving search above; the winner ``(z, w)`` on the
-    problem's grid (not yet polished at ``K``) and the report."""
+) -> SearchReport:
+    """The continuation / successive-halving search above: the last stage's survivors (best
+    first) on the problem's grid, not yet polished at ``K``, and what the search did."""
     sopts = search_options(options)
     t0 = time.perf_counter()
     ctx_full = new_context(problem, options)
@@ -317,7 +348,5 @@ def global_search(
             pool = pool[:keep]
         else:
             pool = [p for p in pool if p["floor"] == 0][:keep] + [p for p in pool if p["floor"] > 0][:keep]
-    win = pool[0]
-    report = SearchReport(win["name"], win["lineage"], list(records.values()),
-                          time.perf_counter() - t0, compile_s)
-    return win["zf"], win["wf"], report
+    finalists = [Finalist(p["name"], p["zf"], p["wf"], p["lineage"]) for p in pool]
+    return SearchReport(finalists, list(records.values()), time.perf_counter() - t0, compile_s)
