@@ -100,10 +100,10 @@ class SearchOptions:
         are compared over draws (five start states, three 1e-9 perturbations each, one
         process): twelve, six, two survivors and no K = 20 stage (its candidates polished
         instead) gave a geometric mean J 0.0014855 against 0.0015401 with six, four, two, one
-        (the previous stages, ending at K = 20) in the same mean time (14.2 s against 14.0 s on
-        two cores), and at the shipped start a median of 0.0012176 over eleven draws against
+        (the previous stages, ending at K = 20) in about the same mean time (14.4 s against 14.0
+        s on two cores), and at the shipped start a median of 0.0012151 over eleven draws against
         0.0013239 over six; twelve, eight, four, two with the K = 20 stage: 0.0014502 in 17.9 s.
-        physical.yaml: the same plans (geometric mean 0.0007691 against 0.0007686 over three
+        physical.yaml: within 0.2% (geometric mean 0.0007691 against 0.0007686 over three
         draws).
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
