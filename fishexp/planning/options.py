@@ -100,11 +100,14 @@ class SearchOptions:
         are compared over draws (five start states, three 1e-9 perturbations each, one
         process): twelve, six, two survivors and no K = 20 stage (its candidates polished
         instead) gave a geometric mean J 0.0014855 against 0.0015401 with six, four, two, one
-        (the previous stages, ending at K = 20) in about the same mean time (14.4 s against 14.0
-        s on two cores), and at the shipped start a median of 0.0012151 over eleven draws against
-        0.0013239 over six; twelve, eight, four, two with the K = 20 stage: 0.0014502 in 17.9 s.
-        physical.yaml: within 0.2% (geometric mean 0.0007691 against 0.0007686 over three
-        draws).
+        (the previous stages, ending at K = 20), and at the shipped start a median of 0.0012151
+        over eleven draws against 0.0013239 over six; twelve, eight, four, two with the K = 20
+        stage: 0.0014502 but 1.28x the time. The cost, side by side in one process (the two
+        schedules alternating, over ten draws: the machine's speed drifted by 1.5x within the
+        hour): mixture.yaml 16.7 s against 14.8 s (1.13x) for geometric mean J 0.0015289 against
+        0.0015835, six draws better (0.0014943 -> 0.0010994, 0.0017010 -> 0.0016161, ...), four
+        worse by at most 2.5%; physical.yaml 4.63 s against 4.20 s (1.10x), J within 0.2%. Six,
+        four, two without the K = 20 stage: as fast as the old stages but J 0.0016020 (4.8% worse).
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
     rank_by
