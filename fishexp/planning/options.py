@@ -108,6 +108,8 @@ class SearchOptions:
         0.0015835, six draws better (0.0014943 -> 0.0010994, 0.0017010 -> 0.0016161, ...), four
         worse by at most 2.5%; physical.yaml 4.63 s against 4.20 s (1.10x), J within 0.2%. Six,
         four, two without the K = 20 stage: as fast as the old stages but J 0.0016020 (4.8% worse).
+        On one core (a sweep's workers) the second finalist's polish is not free: physical.yaml
+        9.7 s against 6.8 s, mixture.yaml 25.9 s against 21.2 s (two draws each).
     constant_turns
         How many of the lowest-J constant-turn guesses join the PDF-shaped ones.
     rank_by
