@@ -21,8 +21,9 @@ the candidates of a round, and of a search stage, run on the machine's cores
 
 Long horizons (hooks, each in a module of its own): from ``StructuredOptions.min_n`` intervals
 the Newton direction is the ``O(N)`` one of :mod:`fishexp.planning.structured` (no condensed
-matrices, no QP); from ``SearchOptions.min_n`` the start is the winner of the global search of
-:mod:`fishexp.planning.search`, whose iterations count against the budget. ``riccati`` uses the
+matrices, no QP); from ``SearchOptions.min_n`` the starts are the finalists of the global search of
+:mod:`fishexp.planning.search` (each polished, the lowest kept), whose iterations count
+against the budget. ``riccati`` uses the
 scaled metric of :mod:`fishexp.planning.firstorder` unless ``RiccatiOptions.metric == "paper"``.
 """
 
@@ -271,8 +272,9 @@ def solve_pto(
 
     With the ``newton`` metric and no user guess, the descent starts from the candidate guesses
     and keeps the best ones after a few iterations (``options.multi_start``); the returned
-    history is that of the winning start. On long horizons the start is the winner of the
-    global search (:func:`fishexp.planning.search.global_search`), recorded in ``info``.
+    history is that of the winning start. On long horizons the starts are the finalists of the
+    global search (:func:`fishexp.planning.search.global_search`), each polished and the lowest
+    kept, recorded in ``info``.
     """
     from fishexp.planning.blas import single_thread
 
@@ -290,8 +292,8 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
 
     t0 = time.perf_counter()
     if search.use_search(problem, options):
-        # Hook (search.py): coarse-to-fine global search; its winner is polished below with what
-        # the stages left of the iteration budget.
+        # Hook (search.py): coarse-to-fine global search; its finalists are polished with what
+        # the stages left of the iteration budget, the lowest kept.
         report = search.global_search(problem, options, _Context, _Run)
         return _polish(ctx, _best_finalist(ctx, report), callback, t0, build_time, report)
     n_starts = options.n_starts(problem.n_intervals)
@@ -318,6 +320,15 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     return _polish(ctx, runs[0], callback, t0, build_time, None)
 
 
+def _polished_state(item: tuple[_Run, int]) -> dict[str, Any]:
+    """A finalist polished as :func:`_polish` would (until done or ``budget`` iterations in its
+    history: a Levenberg-Marquardt retry adds none), as its :meth:`_Run.state`."""
+    run, budget = item
+    while run.done is None and len(run.history) <= budget:
+        run.iterate()
+    return run.state()
+
+
 def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
     """The search's finalist whose polish ends lowest: one finalist is returned as it is (its
     polish reports each iteration live); several are polished here, on several cores when
@@ -328,11 +339,12 @@ def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
     if len(runs) == 1:
         return runs[0]
     budgets = [max(ctx.options.max_iterations - f.iterations, 1) for f in report.finalists]
-    states = parallel.map_ordered(lambda rb: rb[0].advanced(rb[1]), list(zip(runs, budgets, strict=True)),
+    states = parallel.map_ordered(_polished_state, list(zip(runs, budgets, strict=True)),
                                   parallel.workers(ctx.options.workers))
     for r, st, f in zip(runs, states, report.finalists, strict=True):
         vars(r).update(st)
-        report.polished(f.name, r.objective)
+        report.polished(f.name, r.objective, len(r.history) - 1,
+                        None if r.error is None else str(r.error))
     ok = [i for i, r in enumerate(runs) if r.error is None] or list(range(len(runs)))
     report.winner = min(ok, key=lambda i: (runs[i].objective, i))
     return runs[report.winner]

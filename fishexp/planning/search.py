@@ -110,10 +110,12 @@ class SearchReport:
 
     @property
     def initial_guess(self) -> str:
+        """The winning finalist's guess."""
         return self.finalists[self.winner].name
 
     @property
     def stages(self) -> list[dict[str, Any]]:
+        """The winning finalist's lineage, one entry per stage."""
         return self.finalists[self.winner].stages
 
     @property
@@ -121,11 +123,14 @@ class SearchReport:
         """PTO iterations the winner spent in the stages (they count against the budget)."""
         return self.finalists[self.winner].iterations
 
-    def polished(self, name: str, objective: float) -> None:
-        """Record a finalist's objective after its polish in its candidate record."""
+    def polished(self, name: str, objective: float, iterations: int, error: str | None) -> None:
+        """Record a finalist's polish in its candidate record: its objective (at the last good
+        iterate when it failed), iterations and error (``None``: none; a failed finalist is
+        not chosen while another succeeded)."""
         for c in self.candidates:
             if c["guess"] == name:
-                c["objective_polished"] = float(objective)
+                c.update(objective_polished=float(objective), polish_iterations=int(iterations),
+                         polish_error=error)
 
     def metrics(self) -> dict[str, Any]:
         return {"initial_guess": self.initial_guess, "stages": self.stages,

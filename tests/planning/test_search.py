@@ -3,6 +3,8 @@ stages, and what the search did recorded in the metrics."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -119,10 +121,60 @@ def test_every_finalist_is_polished_and_the_lowest_kept_whatever_the_workers() -
     assert polished[m["initial_guess"]] == pytest.approx(r.objective, rel=1e-12)
     # The winner's budget and history, as with one finalist.
     assert r.iterations + m["search_iterations"] <= 30 and len(seen) == len(r.history)
+    record = next(c for c in m["search_candidates"] if c["guess"] == m["initial_guess"])
+    assert record["polish_iterations"] == r.iterations and record["polish_error"] is None
     # The finalists' polish on one core or several: the same plan.
     r1 = solve(p, replace(opts, workers=1))
     assert r1.info["initial_guess"] == m["initial_guess"]
     np.testing.assert_array_equal(r1.w, r.w)
+
+
+def test_a_finalist_is_polished_as_the_winner_would_be_even_through_lm_retries(monkeypatch) -> None:
+    # A Levenberg-Marquardt retry is an iterate() call that adds no history entry: the finalists'
+    # polish must stop by the same rule as the winner's, or the winner is polished further after
+    # it was chosen (its recorded objective stale, the rivals one iteration short).
+    from fishexp.planning import pto
+
+    p, opts = mixture("plan.horizon=100", "plan.max_iterations=15")
+    real_search, real_iterate = search.global_search, pto._Run._iterate
+
+    def retry_first(run: pto._Run) -> None:
+        if not getattr(run, "_retried", False):
+            run._retried = True  # type: ignore[attr-defined]
+            run.retries += 1
+            return
+        real_iterate(run)
+
+    def searched(*args, **kwargs):
+        report = real_search(*args, **kwargs)
+        monkeypatch.setattr(pto._Run, "_iterate", retry_first)  # from the polish on
+        return report
+
+    monkeypatch.setattr(search, "global_search", searched)
+    r = solve(p, replace(opts, workers=1))
+    polished = {c["guess"]: c for c in r.info["search_candidates"] if "objective_polished" in c}
+    assert polished[r.info["initial_guess"]]["objective_polished"] == r.objective
+    assert polished[r.info["initial_guess"]]["polish_iterations"] == r.iterations
+    assert r.iterations + r.info["search_iterations"] <= 15
+
+
+def test_a_failed_finalist_is_recorded_and_the_other_kept(monkeypatch) -> None:
+    p, opts = mixture("plan.horizon=100", "plan.max_iterations=20")
+    real_search = search.global_search
+
+    def broken_first(*args, **kwargs):
+        report = real_search(*args, **kwargs)
+        report.finalists[0].z = report.finalists[0].z.copy()
+        report.finalists[0].z[5, 3] = np.nan  # its first polish iteration fails
+        return report
+
+    monkeypatch.setattr(search, "global_search", broken_first)
+    r = solve(p, replace(opts, workers=1))
+    names = r.info["search_finalists"]
+    assert r.info["initial_guess"] == names[1]
+    failed = next(c for c in r.info["search_candidates"] if c["guess"] == names[0])
+    assert "non-finite" in failed["polish_error"] and failed["polish_iterations"] == 0
+    assert np.all(np.isfinite(r.z)) and r.objective == objective_parts(p, r.z, r.w).objective
 
 
 def test_short_horizons_and_user_guesses_do_not_search() -> None:
