@@ -21,10 +21,10 @@ the candidates of a round, and of a search stage, run on the machine's cores
 
 Long horizons (hooks, each in a module of its own): from ``StructuredOptions.min_n`` intervals
 the Newton direction is the ``O(N)`` one of :mod:`fishexp.planning.structured` (no condensed
-matrices, no QP); from ``SearchOptions.min_n`` the starts are the finalists of the global search of
-:mod:`fishexp.planning.search` (each polished, the lowest kept), whose iterations count
-against the budget. ``riccati`` uses the
-scaled metric of :mod:`fishexp.planning.firstorder` unless ``RiccatiOptions.metric == "paper"``.
+matrices, no QP); from ``SearchOptions.min_n`` the starts are the finalists of the global
+search of :mod:`fishexp.planning.search` (each polished, the lowest kept), whose iterations
+count against the budget. ``riccati`` uses the scaled metric of
+:mod:`fishexp.planning.firstorder` unless ``RiccatiOptions.metric == "paper"``.
 """
 
 from __future__ import annotations
@@ -133,6 +133,14 @@ class _Run:
         for _ in range(min(iterations, self.ctx.options.max_iterations - len(self.history) + 1)):
             self.iterate()
         return self.state()
+
+    def polish(self, budget: int, after_each: Callable[[], None] | None = None) -> None:
+        """Iterate until done or ``budget`` iterations in the history (a Levenberg-Marquardt
+        retry adds none): the rule of every polish, the winner's and the finalists'."""
+        while self.done is None and len(self.history) <= budget:
+            self.iterate()
+            if after_each is not None:
+                after_each()
 
     def _finish(self, converged: bool, message: str) -> None:
         self.converged, self.done = converged, message
@@ -320,12 +328,16 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     return _polish(ctx, runs[0], callback, t0, build_time, None)
 
 
+def _polish_budget(options: PtoOptions, found: search.SearchReport | search.Finalist | None) -> int:
+    """The polish's iteration budget: what the search's stages (of the winner, or of one
+    finalist) left of ``max_iterations``, at least one."""
+    return options.max_iterations if found is None else max(options.max_iterations - found.iterations, 1)
+
+
 def _polished_state(item: tuple[_Run, int]) -> dict[str, Any]:
-    """A finalist polished as :func:`_polish` would (until done or ``budget`` iterations in its
-    history: a Levenberg-Marquardt retry adds none), as its :meth:`_Run.state`."""
+    """A finalist polished by :meth:`_Run.polish`, as its :meth:`_Run.state` (for a worker)."""
     run, budget = item
-    while run.done is None and len(run.history) <= budget:
-        run.iterate()
+    run.polish(budget)
     return run.state()
 
 
@@ -338,7 +350,7 @@ def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
     runs = [_Run(ctx, f.z, f.w) for f in report.finalists]
     if len(runs) == 1:
         return runs[0]
-    budgets = [max(ctx.options.max_iterations - f.iterations, 1) for f in report.finalists]
+    budgets = [_polish_budget(ctx.options, f) for f in report.finalists]
     states = parallel.map_ordered(_polished_state, list(zip(runs, budgets, strict=True)),
                                   parallel.workers(ctx.options.workers))
     for r, st, f in zip(runs, states, report.finalists, strict=True):
@@ -379,11 +391,8 @@ def _polish(
     """Run ``run`` to convergence or to what is left of the budget (the search's stages count
     against it) and package the solution."""
     problem, options = ctx.problem, ctx.options
-    budget = options.max_iterations
-    info: dict[str, Any] = {}
-    if found is not None:
-        budget = max(budget - found.iterations, 1)
-        info = found.metrics()
+    budget = _polish_budget(options, found)
+    info: dict[str, Any] = {} if found is None else found.metrics()
     reported = 0
 
     def report() -> None:
@@ -394,9 +403,7 @@ def _polish(
         reported = len(run.history)
 
     report()
-    while run.done is None and len(run.history) <= budget:
-        run.iterate()
-        report()
+    run.polish(budget, report)
     message = run.done or f"maximum iterations ({options.max_iterations}) reached"
     if run.error is None and not ctx.saturates:
         _into_boxes(ctx, run)
