@@ -54,11 +54,15 @@ def _source(spec: ExperimentSpec) -> str:
     return f"<spec {spec.name}>"
 
 
-def plan(spec: ExperimentSpec, callback: Callable[[dict[str, float]], None] | None = None) -> PlanResult:
-    """The ergodic plan of ``spec`` (SPEC §4); ``callback`` gets each iteration's record. Writes
-    no file; raises :class:`fishexp.ComputationError` when the planner fails."""
+def plan(spec: ExperimentSpec, callback: Callable[[dict[str, float]], None] | None = None,
+         search_callback: Callable[[dict[str, Any]], None] | None = None) -> PlanResult:
+    """The ergodic plan of ``spec`` (SPEC §4); ``callback`` gets each iteration's record,
+    ``search_callback`` the global search's progress on long horizons (each stage's start and
+    end, the finalists' polish: :func:`fishexp.planning.pto.solve_pto`). Writes no file;
+    raises :class:`fishexp.ComputationError` when the planner fails."""
     spec = _checked(spec, "plan")
-    return pipeline.plan_result(spec, pipeline.Hooks(iteration=callback), _source(spec))
+    return pipeline.plan_result(spec, pipeline.Hooks(iteration=callback, search=search_callback),
+                                _source(spec))
 
 
 def track(spec: ExperimentSpec, plan: PlanResult,

@@ -96,6 +96,28 @@ def _iteration_echo(echo: Echo) -> Callable[[dict[str, float]], None]:
     return show
 
 
+def _search_echo(echo: Echo) -> Callable[[dict[str, Any]], None]:
+    """The global search's progress as lines (a mixture plan searches for ~10 s before its
+    polish prints an iteration)."""
+    def show(ev: dict[str, Any]) -> None:
+        kind = ev["event"]
+        if kind == "stage":
+            held = f", rates held {ev['coarsen']} samples" if ev["coarsen"] > 1 else ""
+            echo(f"  search stage {ev['stage']}/{ev['stages']}: {ev['candidates']} candidates at "
+                 f"K = {ev['harmonics']}{held}, {ev['iterations']} it. each")
+        elif kind == "stage_done":
+            echo(f"  search stage {ev['stage']}/{ev['stages']}: best J {ev['best_objective']:.6g} "
+                 f"({ev['best_guess']}) at {ev['time_s']:.3g} s")
+        elif kind == "polish" and len(ev["finalists"]) > 1:
+            echo(f"  polishing {len(ev['finalists'])} finalists at K = {ev['harmonics']}: "
+                 + ", ".join(ev["finalists"]))
+        elif kind == "polish_done":
+            pairs = zip(ev["finalists"], ev["objectives"], strict=True)
+            parts = ", ".join(f"{n} J {j:.6g}" for n, j in pairs)
+            echo(f"  finalists polished in {ev['time_s']:.3g} s: {parts}; kept {ev['winner']}")
+    return show
+
+
 def _summary(plan_m: dict[str, Any] | None, track_m: dict[str, Any] | None) -> str:
     parts = []
     if plan_m:
@@ -123,7 +145,8 @@ def plan(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str
          quiet: bool = False) -> Path:
     """``fishexp plan``: an ergodic plan in a new run directory."""
     spec = load_spec(spec_path, overrides)
-    hooks = Hooks(iteration=_iteration_echo(echo), warn=lambda m: echo(f"warning: {m}"))
+    hooks = Hooks(iteration=_iteration_echo(echo), search=_search_echo(echo),
+                  warn=lambda m: echo(f"warning: {m}"))
     path, result = pipeline.plan_run(spec, out, argv, hooks, str(spec_path))
     echo(_summary(result.metrics, None))
     return path
@@ -147,7 +170,7 @@ def run(spec_path: Path, overrides: list[str], out: Path | None, argv: list[str]
     """``fishexp run``: plan, then track the plan, in one run directory."""
     spec = load_spec(spec_path, overrides)
     with progress_bar("NMPC", quiet) as update:
-        hooks = Hooks(iteration=_iteration_echo(echo), progress=update,
+        hooks = Hooks(iteration=_iteration_echo(echo), search=_search_echo(echo), progress=update,
                       warn=lambda m: echo(f"warning: {m}"), note=echo)
         path, plan_r, track_r = pipeline.full_run(spec, out, argv, hooks, str(spec_path), command)
     echo(_summary(plan_r.metrics, track_r.metrics))

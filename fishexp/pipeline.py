@@ -48,13 +48,15 @@ def _interruptible(fn: Callable[P, T]) -> Callable[P, T]:
 class Hooks:
     """Where a computation reports as it goes (all optional).
 
-    ``iteration``: each planner iteration's record; ``progress``: ``(done, total)`` control
+    ``iteration``: each planner iteration's record; ``search``: the planner's global-search
+    progress records (stages, finalists: ``fishexp.planning.solve``); ``progress``: ``(done, total)`` control
     steps of the closed loop (for an exploration: simulated seconds); ``warn``: a one-line warning
     (e.g. a plan that did not converge); ``note``: a one-line notice of a long silent step
     (compiling generated code).
     """
 
     iteration: Callable[[dict[str, float]], None] | None = None
+    search: Callable[[dict[str, Any]], None] | None = None
     progress: Callable[[int, int], None] | None = None
     warn: Callable[[str], None] | None = None
     note: Callable[[str], None] | None = None
@@ -86,7 +88,7 @@ def _plan(spec: ExperimentSpec, planning: _Planning, hooks: Hooks) -> PlanResult
     from fishexp.planning import PlanningError, plan_metrics, solve
 
     try:
-        solution = solve(planning.problem, planning.options, hooks.iteration)
+        solution = solve(planning.problem, planning.options, hooks.iteration, hooks.search)
     except PlanningError as exc:
         partial = None
         if exc.result is not None:  # the last good iterate, kept for diagnosis

@@ -182,3 +182,15 @@ def test_an_api_error_names_the_spec(experiments: Path) -> None:
 
     with pytest.raises(fishexp.InputError, match=r"^<spec smoke>: field: "):
         fishexp.explore(fishexp.load_spec(experiments / "smoke.yaml"))
+
+
+def test_plan_hands_the_search_progress_to_its_search_callback() -> None:
+    spec = fishexp.load_spec(REPO / "experiments" / "physical.yaml",
+                             ["plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=10"])
+    iterations: list[dict] = []
+    events: list[dict] = []
+    result = fishexp.plan(spec, iterations.append, search_callback=events.append)
+    assert [e["event"] for e in events[:2]] == ["stage", "stage_done"]
+    assert events[-1]["event"] == "polish_done"
+    assert events[-1]["winner"] == result.metrics["initial_guess"]
+    assert len(iterations) == len(result.iterations["iteration"])

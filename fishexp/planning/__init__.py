@@ -8,6 +8,7 @@ methods optimise the same discrete objective (:mod:`fishexp.planning.problem`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from fishexp.planning.options import DirectOptions, PtoOptions
 from fishexp.planning.problem import PlanningError, PlanProblem
@@ -24,17 +25,21 @@ __all__ = [
 ]
 
 Callback = Callable[[dict[str, float]], None]
+SearchCallback = Callable[[dict[str, Any]], None]
 
 
 def solve(
-    problem: PlanProblem, options: PtoOptions | DirectOptions, callback: Callback | None = None
+    problem: PlanProblem, options: PtoOptions | DirectOptions, callback: Callback | None = None,
+    search_callback: SearchCallback | None = None,
 ) -> PlanSolution:
     """Plan with the method that ``options`` configure; ``callback`` receives each iteration's
-    record (PTO: per iteration including the initial guess; direct: per IPOPT iteration)."""
+    record (PTO: per iteration including the initial guess; direct: per IPOPT iteration);
+    ``search_callback`` the global search's progress records (PTO on long horizons: each
+    stage's start and end and the finalists' polish, see :func:`fishexp.planning.pto.solve_pto`)."""
     if isinstance(options, PtoOptions):
         from fishexp.planning.pto import solve_pto
 
-        return solve_pto(problem, options, callback)
+        return solve_pto(problem, options, callback, search_callback)
     if isinstance(options, DirectOptions):
         if options.formulation == "lifted":  # c_k lifted: sparse, build linear in N (lifted.py)
             from fishexp.planning.lifted import solve_lifted

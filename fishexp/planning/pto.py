@@ -274,7 +274,8 @@ class _Run:
 
 
 def solve_pto(
-    problem: PlanProblem, options: PtoOptions, callback: Callback | None = None
+    problem: PlanProblem, options: PtoOptions, callback: Callback | None = None,
+    search_callback: search.SearchCallback | None = None,
 ) -> PlanSolution:
     """Run PTO on ``problem``; see the module docstring.
 
@@ -282,18 +283,22 @@ def solve_pto(
     and keeps the best ones after a few iterations (``options.multi_start``); the returned
     history is that of the winning start. On long horizons the starts are the finalists of the
     global search (:func:`fishexp.planning.search.global_search`), each polished and the lowest
-    kept, recorded in ``info``.
+    kept, recorded in ``info``; ``search_callback`` then receives its progress records (each
+    stage's start and end, see ``global_search``; ``event: "polish"`` with the ``finalists``'
+    names and ``harmonics`` before their polish, and after a polish of several finalists side
+    by side ``event: "polish_done"`` with their ``objectives``, the ``winner`` and ``time_s``).
     """
     from fishexp.planning.blas import single_thread
 
     dense = not (options.descent == "newton" and problem.n_intervals >= options.structured.min_n)
     if problem.n_intervals > options.single_thread_max_n and dense:  # big dense products: threads
-        return _solve_pto(problem, options, callback)
+        return _solve_pto(problem, options, callback, search_callback)
     with single_thread():
-        return _solve_pto(problem, options, callback)
+        return _solve_pto(problem, options, callback, search_callback)
 
 
-def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | None) -> PlanSolution:
+def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | None,
+               search_callback: search.SearchCallback | None) -> PlanSolution:
     t_build = time.perf_counter()
     ctx = _Context(problem, options)
     build_time = time.perf_counter() - t_build
@@ -302,8 +307,9 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
     if search.use_search(problem, options):
         # Hook (search.py): coarse-to-fine global search; its finalists are polished with what
         # the stages left of the iteration budget, the lowest kept.
-        report = search.global_search(problem, options, _Context, _Run)
-        return _polish(ctx, _best_finalist(ctx, report), callback, t0, build_time, report)
+        report = search.global_search(problem, options, _Context, _Run, search_callback)
+        best = _best_finalist(ctx, report, search_callback)
+        return _polish(ctx, best, callback, t0, build_time, report)
     n_starts = options.n_starts(problem.n_intervals)
     multi = (ctx.newton or ctx.scaled) and options.initial_rates is None and n_starts > 1
     # One start: the lowest-J candidate (as riccati and direct); several: by priority.
@@ -341,15 +347,20 @@ def _polished_state(item: tuple[_Run, int]) -> dict[str, Any]:
     return run.state()
 
 
-def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
+def _best_finalist(ctx: _Context, report: search.SearchReport,
+                   on_event: search.SearchCallback | None = None) -> _Run:
     """The search's finalist whose polish ends lowest: one finalist is returned as it is (its
     polish reports each iteration live); several are polished here, on several cores when
     there are (each with what its stages left of the budget), and the winner is marked in the
     report. Why several: which finalist polishes best is a lottery that rounding decides
     (SearchOptions.stages)."""
     runs = [_Run(ctx, f.z, f.w) for f in report.finalists]
+    names = [f.name for f in report.finalists]
+    if on_event is not None:
+        on_event({"event": "polish", "finalists": names, "harmonics": ctx.problem.basis.K})
     if len(runs) == 1:
         return runs[0]
+    t0 = time.perf_counter()
     budgets = [_polish_budget(ctx.options, f) for f in report.finalists]
     states = parallel.map_ordered(_polished_state, list(zip(runs, budgets, strict=True)),
                                   parallel.workers(ctx.options.workers))
@@ -359,6 +370,9 @@ def _best_finalist(ctx: _Context, report: search.SearchReport) -> _Run:
                         None if r.error is None else str(r.error))
     ok = [i for i, r in enumerate(runs) if r.error is None] or list(range(len(runs)))
     report.winner = min(ok, key=lambda i: (runs[i].objective, i))
+    if on_event is not None:
+        on_event({"event": "polish_done", "finalists": names, "objectives": [r.objective for r in runs],
+                  "winner": names[report.winner], "time_s": time.perf_counter() - t0})
     return runs[report.winner]
 
 

@@ -165,8 +165,11 @@ def pdf_guesses(problem: PlanProblem, options: GuessOptions, jit: bool, workers:
         la = options.lookahead * radius
         paths = []
         if th in options.thrusts:
-            for Kh in options.smc_harmonics:
-                names.append(f"smc-k{problem.basis.K if Kh is None else Kh}-{tag}")
+            # Cut-offs at or above the problem's K are one law (physical.yaml at K = 8 ran
+            # smc-k8 twice: a wasted candidate under one name).
+            K = problem.basis.K
+            for Kh in dict.fromkeys(K if k is None else min(int(k), K) for k in options.smc_harmonics):
+                names.append(f"smc-k{Kh}-{tag}")
                 laws.append((coverage.smc_heading(problem, Kh), th, options.heading_filter))
             if options.spirals:
                 paths.append((f"spiral-{tag}", coverage.spiral_path(problem, length, start)))

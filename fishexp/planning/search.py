@@ -41,6 +41,9 @@ from fishexp.planning.dynamics import Horizon, lqr_gains
 from fishexp.planning.options import PtoOptions, SearchOptions
 from fishexp.planning.problem import THRUST_INDEX, PlanningError, PlanProblem, objective_parts
 
+#: Receives the search's progress records (``SearchReport``'s events; see :func:`global_search`).
+SearchCallback = Callable[[dict[str, Any]], None]
+
 
 class Context(Protocol):
     """What the search reads of a PTO context (``pto._Context``)."""
@@ -287,9 +290,15 @@ def global_search(
     options: PtoOptions,
     new_context: Callable[[PlanProblem, PtoOptions], Context],
     new_run: Callable[[Any, np.ndarray, np.ndarray], Run],
+    on_event: SearchCallback | None = None,
 ) -> SearchReport:
     """The continuation / successive-halving search above: the last stage's survivors (best
-    first) on the problem's grid, not yet polished at ``K``, and what the search did."""
+    first) on the problem's grid, not yet polished at ``K``, and what the search did.
+
+    ``on_event`` receives a record as each stage starts (``event: "stage"``: ``stage``,
+    ``stages``, ``harmonics``, ``coarsen``, ``iterations`` each, ``candidates``) and ends
+    (``event: "stage_done"``: the same and ``best_guess``, ``best_objective``, its full objective,
+    ``time_s`` since the search began): a long search is not silent."""
     sopts = search_options(options)
     t0 = time.perf_counter()
     ctx_full = new_context(problem, options)
@@ -333,6 +342,11 @@ def global_search(
             made[f] = _Stage(problem, sp, ctx, ctx_full, new_run, m, iters, len(pool), f)
         by_floor = {f: made[a] for f, a in applied.items()}
 
+        event = {"stage": index + 1, "stages": len(sopts.stages), "harmonics": min(Ks, problem.basis.K),
+                 "coarsen": m, "iterations": iters, "candidates": len(pool)}
+        if on_event is not None:
+            on_event({"event": "stage", **event})
+
         def advance(p: dict[str, Any], by_floor: dict[float, _Stage] = by_floor) -> dict[str, Any]:
             return by_floor[p["floor"]].advance(p)
 
@@ -343,8 +357,12 @@ def global_search(
         key = "J" if sopts.rank_by == "full" else "Js"
         pool.sort(key=lambda p: p[key] if np.isfinite(p[key]) else np.inf)
         for rank, p in enumerate(pool):
-            records[p["name"]][f"objective_k{min(Ks, problem.basis.K)}"] = float(p["J"])
-            records[p["name"]][f"rank_k{min(Ks, problem.basis.K)}"] = rank
+            # Keyed by stage, not by harmonics: stages capped at a small K share one.
+            records[p["name"]][f"objective_stage{index + 1}"] = float(p["J"])
+            records[p["name"]][f"rank_stage{index + 1}"] = rank
+        if on_event is not None:
+            on_event({"event": "stage_done", **event, "best_guess": pool[0]["name"],
+                      "best_objective": float(pool[0]["J"]), "time_s": time.perf_counter() - t0})
         # The floored twins are a track of their own, with as many survivors as the rest, up to
         # the last stage: sharing places, they crowded other guesses out (a two-peak mixture lost
         # its best tour: J 8% worse; sharing one place per guess, the same).

@@ -104,6 +104,34 @@ def test_global_search_is_recorded_in_the_metrics() -> None:
     assert objective_parts(p, r.z, r.w).objective == pytest.approx(r.objective, rel=1e-12)
 
 
+def test_the_search_reports_each_stage_and_the_finalists_as_it_goes() -> None:
+    # A mixture plan searches for ~10 s before the polish's first iteration: a caller (the CLI)
+    # hears of each stage as it starts and ends, and of the finalists' polish.
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=30")
+    events: list[dict] = []
+    r = solve(p, opts, search_callback=events.append)
+    m = plan_metrics(p, r)
+    n = len(opts.search.stages)
+    kinds = [e["event"] for e in events]
+    assert kinds == ["stage", "stage_done"] * n + ["polish", "polish_done"]
+    for i, st in enumerate(m["stages"]):
+        start, end = events[2 * i], events[2 * i + 1]
+        assert start["stage"] == end["stage"] == i + 1 and start["stages"] == n
+        assert (start["harmonics"], start["coarsen"], start["candidates"]) == (
+            st["harmonics"], st["coarsen"], st["candidates"])
+        # The best of the stage by the full objective, as the candidates' records rank them.
+        ranked = [c for c in m["search_candidates"] if f"rank_stage{i + 1}" in c]
+        assert len(ranked) == st["candidates"]
+        best = min(ranked, key=lambda c: c[f"rank_stage{i + 1}"])
+        assert end["best_guess"] == best["guess"]
+        assert end["best_objective"] == best[f"objective_stage{i + 1}"]
+    assert [e["time_s"] for e in events[1:2 * n:2]] == sorted(e["time_s"] for e in events[1:2 * n:2])
+    polish, done = events[-2:]
+    assert polish["finalists"] == done["finalists"] == m["search_finalists"]
+    assert polish["harmonics"] == 8 and done["winner"] == m["initial_guess"]
+    assert min(done["objectives"]) == pytest.approx(r.objective, rel=1e-12)
+
+
 def test_every_finalist_is_polished_and_the_lowest_kept_whatever_the_workers() -> None:
     from dataclasses import replace
 
@@ -263,7 +291,7 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     tours = {n for n in names if n.startswith("tour-") and "+" not in n}
     assert tours and {f"{n}+floor50" for n in tours} <= names
     # The twins are a track of their own: as many of them survive the first stage as of the rest.
-    survived = [c["guess"] for c in m["search_candidates"] if "objective_k8" in c]
+    survived = [c["guess"] for c in m["search_candidates"] if "objective_stage2" in c]
     keep = SearchOptions().stages[0][2]
     assert sum("+floor" in n for n in survived) == keep == sum("+floor" not in n for n in survived)
     floor = 0.5 if m["initial_guess"].endswith("+floor50") else 0.0
