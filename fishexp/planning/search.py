@@ -149,11 +149,13 @@ def search_options(options: PtoOptions) -> SearchOptions:
 
 
 def use_search(problem: PlanProblem, options: PtoOptions) -> bool:
-    """Whether PTO searches before it polishes: no user guess, a long horizon, and ``newton``
-    or the scaled ``riccati`` metric."""
+    """Whether PTO searches before it polishes: no user guess, a long horizon, ``newton`` or the
+    scaled ``riccati`` metric, and an iteration budget with room for one iteration a stage and
+    one of polish (each takes at least one: ``plan.max_iterations=1`` ran four)."""
     scaled = options.descent == "riccati" and options.riccati.metric == "scaled"
     return (options.initial_rates is None and problem.n_intervals >= options.search.min_n
-            and (options.descent == "newton" or scaled))
+            and (options.descent == "newton" or scaled)
+            and options.max_iterations > len(search_options(options).stages))
 
 
 def stage_problem(

@@ -216,6 +216,17 @@ def test_short_horizons_and_user_guesses_do_not_search() -> None:
     assert "initial_guess" not in plan_metrics(p2, r)
 
 
+@pytest.mark.parametrize("budget", [1, 3, 4, 5])
+def test_max_iterations_bounds_the_search_and_the_polish_together(budget: int) -> None:
+    # Each stage and the polish take at least one iteration: a budget without room for them
+    # all plans without the search (plan.max_iterations=1 ran 3 search + 1 polish iterations).
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", f"plan.max_iterations={budget}")
+    r = solve(p, opts)
+    m = plan_metrics(p, r)
+    assert r.iterations + m.get("search_iterations", 0) <= budget
+    assert ("stages" in m) == (budget > len(opts.search.stages))
+
+
 def mixture(*overrides: str):
     spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml", list(overrides))
     return build.plan_problem(spec), build.plan_options(spec)
