@@ -416,4 +416,5 @@ def plot(run_dir: Path) -> list[Path]:
 
 #: The files a finished run of each command holds (``plot`` refuses to draw without them).
 RUN_DATA = {"run": ("plan.csv", "track.csv"), "plan": ("plan.csv",), "track": ("track.csv",),
-            "simulate": ("simulation.csv",), "explore": ("explore.csv",)}
+            "simulate": ("simulation.csv",),
+            "explore": ("explore.csv", "readings.csv", "replans.csv", "maps.npz")}

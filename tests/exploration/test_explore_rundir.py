@@ -187,6 +187,17 @@ def test_read_run_show_and_plot_work_on_an_explore_run(runs: tuple[Path, Path], 
     assert (copy / "figures" / "explore_path.png").is_file()
     check_page(copy)
     assert math.isfinite(float(data.explore.metrics["map_rmse_final"]))
+    # Each file the figures need is checked before any is drawn (a missing readings.csv failed
+    # half-way, after the path figure was redrawn).
+    drawn = (copy / "figures" / "explore_path.png").stat().st_mtime_ns
+    for name in ("readings.csv", "replans.csv", "maps.npz"):
+        (copy / name).rename(copy / "kept")
+        result = runner.invoke(app, ["plot", str(copy)])
+        assert result.exit_code == 2
+        assert result.stderr.strip() == (f"error: {copy / name}: missing (a finished fishexp explore "
+                                         "holds it): its figures cannot be drawn")
+        assert (copy / "figures" / "explore_path.png").stat().st_mtime_ns == drawn
+        (copy / "kept").rename(copy / name)
 
 
 def test_the_snapshots_count_the_readings_each_estimate_was_fitted_on(runs: tuple[Path, Path]) -> None:
