@@ -44,7 +44,12 @@ class GuessOptions:
 
     thrusts
         Cruise thrusts, as fractions of the thrust input's (margin-shrunk) box (the best speed
-        depends on the problem: full thrust on physical.yaml, a half on mixture.yaml).
+        depends on the problem: full thrust on physical.yaml, a half on mixture.yaml). A quarter
+        was dropped (here and from ``tour_thrusts``): over ten draws of mixture.yaml (five starts,
+        two 1e-9 m moves) and four of physical.yaml no quarter-thrust guess won and the plans
+        were the same to the bit without them, in 12.1 s against 15.1 s and 4.8 s against 5.9 s
+        (side by side); physical.yaml at T = 1200 s the same plan in 12.4 s against 15.4 s, in a
+        1.5 m tank the same plans; with a PDF of 10 cm spread one draw better, one worse.
     smc_harmonics
         Harmonic cut-offs of the coverage (SMC) heading law (``None``: the problem's ``K``).
     spirals, sweeps
@@ -67,13 +72,13 @@ class GuessOptions:
         law's commanded heading (pursuit: unfiltered).
     """
 
-    thrusts: tuple[float, ...] = (1.0, 0.5, 0.25)
+    thrusts: tuple[float, ...] = (1.0, 0.5)
     smc_harmonics: tuple[int | None, ...] = (4, 8, None)
     spirals: bool = True
     sweeps: bool = True
     tours: int = 6
     max_peaks: int = 4
-    tour_thrusts: tuple[float, ...] = (0.5, 0.25)
+    tour_thrusts: tuple[float, ...] = (0.5,)
     lookahead: float = 2.5
     heading_gain: float = 0.6
     rate_damping: float = 1.5

@@ -301,10 +301,12 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     names = {c["guess"] for c in m["search_candidates"]}
     tours = {n for n in names if n.startswith("tour-") and "+" not in n}
     assert tours and {f"{n}+floor50" for n in tours} <= names
-    # The twins are a track of their own: as many of them survive the first stage as of the rest.
+    # The twins are a track of their own: as many of them survive the first stage as of the rest
+    # (all of them when they are fewer).
     survived = [c["guess"] for c in m["search_candidates"] if "objective_stage2" in c]
     keep = SearchOptions().stages[0][2]
-    assert sum("+floor" in n for n in survived) == keep == sum("+floor" not in n for n in survived)
+    assert sum("+floor" not in n for n in survived) == keep
+    assert sum("+floor" in n for n in survived) == min(keep, len(tours))
     floor = 0.5 if m["initial_guess"].endswith("+floor50") else 0.0
     assert [s["thrust_floor"] for s in m["stages"]] == [floor] * (len(SearchOptions().stages) - 1) + [0.0]
     # Which tour wins is a lottery that rounding decides (SearchOptions.stages): over eleven
