@@ -34,8 +34,9 @@ def solve(
 ) -> PlanSolution:
     """Plan with the method that ``options`` configure; ``callback`` receives each iteration's
     record (PTO: per iteration including the initial guess; direct: per IPOPT iteration);
-    ``search_callback`` the global search's progress records (PTO on long horizons: each
-    stage's start and end and the finalists' polish, see :func:`fishexp.planning.pto.solve_pto`)."""
+    ``search_callback`` the global search's progress records (PTO on long horizons, and the
+    lifted direct method's PTO start there: each stage's start and end and the finalists'
+    polish, see :func:`fishexp.planning.pto.solve_pto`)."""
     if isinstance(options, PtoOptions):
         from fishexp.planning.pto import solve_pto
 
@@ -44,7 +45,7 @@ def solve(
         if options.formulation == "lifted":  # c_k lifted: sparse, build linear in N (lifted.py)
             from fishexp.planning.lifted import solve_lifted
 
-            return solve_lifted(problem, options, callback)
+            return solve_lifted(problem, options, callback, search_callback=search_callback)
         from fishexp.planning.direct import solve_direct
 
         return solve_direct(problem, options, callback)

@@ -268,7 +268,8 @@ def _build(problem: PlanProblem, options: DirectOptions) -> tuple[Any, Any]:
 
 
 def _default_start(
-    problem: PlanProblem, options: DirectOptions, hz: Any
+    problem: PlanProblem, options: DirectOptions, hz: Any,
+    search_callback: Callable[[dict[str, Any]], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any], float]:
     """The user's rates, else on long horizons PTO's own plan (its global search, then its
     polish), else PTO's lowest-J candidate; with PTO's metrics (``start_objective``: PTO's J)
@@ -282,7 +283,7 @@ def _default_start(
 
     pto_options = _pto_options(options)
     if options.initial_rates is None and search.use_search(problem, pto_options):
-        r = pto.solve_pto(problem, pto_options)
+        r = pto.solve_pto(problem, pto_options, search_callback=search_callback)
         found = {**r.info, "start_method": r.method, "start_objective": r.objective,
                  "start_iterations": r.iterations, "start_time_s": r.solve_time_s}
         return r.z, r.w, found, r.compile_time_s
@@ -295,10 +296,12 @@ def solve_lifted(
     options: DirectOptions,
     callback: Callable[[dict[str, float]], None] | None = None,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
+    search_callback: Callable[[dict[str, Any]], None] | None = None,
 ) -> PlanSolution:
     """IPOPT on the lifted NLP from ``initial = (z, w)``; by default from :func:`_default_start`,
     or on short horizons (no global search) from each of PTO's multi-start candidates, the best
     dynamically feasible plan kept (``info['direct_starts']``: how many were tried).
+    ``search_callback``: the progress of PTO's global search for the default start.
     The plan is scored with the shared objective; ``info`` holds the dynamics' largest gap (a
     plan counts as feasible below 1e-6) and IPOPT's status."""
     if initial is None and options.initial_rates is None:
@@ -321,7 +324,7 @@ def solve_lifted(
                     for h in best.history:
                         callback(h)
                 return best
-    return _solve_one(problem, options, callback, initial)
+    return _solve_one(problem, options, callback, initial, search_callback)
 
 
 def _pto_options(options: DirectOptions) -> PtoOptions:
@@ -336,6 +339,7 @@ def _solve_one(
     options: DirectOptions,
     callback: Callable[[dict[str, float]], None] | None,
     initial: tuple[np.ndarray, np.ndarray] | None,
+    search_callback: Callable[[dict[str, Any]], None] | None = None,
 ) -> PlanSolution:
     """One IPOPT solve from ``initial`` (default: :func:`_default_start`)."""
     n = problem.n_intervals
@@ -344,7 +348,7 @@ def _solve_one(
     t0 = time.perf_counter()
     info: dict[str, Any] = {"direct_formulation": "lifted"}
     if initial is None:
-        z_init, w_init, found, start_compile_s = _default_start(problem, options, hz)
+        z_init, w_init, found, start_compile_s = _default_start(problem, options, hz, search_callback)
         info.update(found)
         compile_s += start_compile_s
     else:

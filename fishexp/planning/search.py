@@ -330,9 +330,14 @@ def global_search(
     # small (at most budget_share of it, each stage keeps at least one iteration).
     total = sum(it for _, it, _ in sopts.stages)
     shrink = min(1.0, sopts.budget_share * options.max_iterations / max(total, 1))
+    budget = [max(1, int(it * shrink)) for _, it, _ in sopts.stages]
+    # The polish keeps at least one: the stages get at most max_iterations - 1 together, whatever
+    # budget_share or the stages' shape (use_search leaves room for one a stage).
+    while sum(budget) > options.max_iterations - 1 and max(budget) > 1:
+        budget[budget.index(max(budget))] -= 1
     stage_options = dataclasses.replace(options, structured=sopts.structured)
-    for index, (Ks, iters, keep) in enumerate(sopts.stages):
-        iters = max(1, int(iters * shrink))
+    for index, (Ks, _, keep) in enumerate(sopts.stages):
+        iters = budget[index]
         m = coarsen_factor(problem, Ks, speed, sopts, turn_rate)
         last = index == len(sopts.stages) - 1  # (the thrust floor is off in the last stage)
         applied = {f: 0.0 if last else f for f in {p["floor"] for p in pool}}

@@ -217,7 +217,8 @@ def newton_direction(
     gz_other = d.gz.copy()
     gz_other[:, 3:5] = 0.0
     # One product a step, [B_i^T; Acl_i^T] p_{i+1}, into two alternating buffers (the next
-    # step reads this one): the same numbers as two products, 22% less time at N = 1200, K = 20.
+    # step reads this one): the same numbers as two products; newton_direction 13-16% faster at
+    # K = 4, N = 300 (the first search stage), 2-5% at K = 20, N = 1200.
     BAT = np.concatenate([np.swapaxes(B, 1, 2), np.swapaxes(Acl, 1, 2)], axis=1)  # (N, 10, 8)
     qu = np.empty((n, 2, m))
     p = np.zeros((8, m))

@@ -120,3 +120,13 @@ def test_direct_on_a_long_horizon_starts_from_the_default_planners_plan() -> Non
     assert plan_reintegration_error(plan, spec) < 5e-4
     assert m["max_input_violation"] <= 1e-7 and m["max_rate_violation"] <= 1e-7
     assert np.all((plan["X"] >= 0) & (plan["X"] <= L1) & (plan["Y"] >= 0) & (plan["Y"] <= L2))
+
+
+def test_direct_reports_the_search_of_its_pto_start() -> None:
+    # direct on a long horizon starts from PTO's plan: its search is as audible as PTO's own.
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", [
+        "plan.method=direct", "plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=10"])
+    events: list[dict] = []
+    r = solve(build.plan_problem(spec), build.plan_options(spec), search_callback=events.append)
+    assert [e["event"] for e in events[:2]] == ["stage", "stage_done"]
+    assert events[-1]["event"] == "polish_done" and events[-1]["winner"] == r.info["initial_guess"]

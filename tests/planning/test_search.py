@@ -227,6 +227,29 @@ def test_max_iterations_bounds_the_search_and_the_polish_together(budget: int) -
     assert ("stages" in m) == (budget > len(opts.search.stages))
 
 
+@pytest.mark.parametrize("search_options", [
+    SearchOptions(budget_share=1.0),  # (10 stage iterations + 1 of polish)
+    SearchOptions(stages=((4, 100, 12), (8, 1, 6), (12, 1, 2))),  # (one a stage at least: 5 + 1)
+])
+def test_max_iterations_holds_whatever_the_search_options(search_options: SearchOptions) -> None:
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8")
+    budget = 10 if search_options.budget_share == 1.0 else 5
+    r = solve(p, replace(opts, max_iterations=budget, search=search_options))
+    m = plan_metrics(p, r)
+    assert m["stages"] and r.iterations >= 1
+    assert r.iterations + m["search_iterations"] <= budget
+
+
+def test_smc_cut_offs_at_or_above_k_are_one_guess() -> None:
+    # At K = 8 the cut-offs (4, 8, None) are two laws, not three under two names.
+    for K, laws in ((8, 2), (4, 1), (20, 3)):
+        p, _ = physical("plan.horizon=100", f"plan.harmonics={K}")
+        names = [g.name for g in pdf_guesses(p, GuessOptions(), True)]
+        assert len(set(names)) == len(names)
+        smc = [n for n in names if n.startswith("smc-")]
+        assert len(smc) == laws * len(GuessOptions().thrusts)
+
+
 def mixture(*overrides: str):
     spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml", list(overrides))
     return build.plan_problem(spec), build.plan_options(spec)
