@@ -47,7 +47,8 @@ class GuessOptions:
         depends on the problem: full thrust on physical.yaml, a half on mixture.yaml). A quarter
         was dropped (here and from ``tour_thrusts``): over ten draws of mixture.yaml (five starts,
         two 1e-9 m moves) and four of physical.yaml no quarter-thrust guess won and the plans
-        were the same to the bit without them, in 12.1 s against 15.1 s and 4.8 s against 5.9 s
+        were the same without them (J equal to seven digits in all fourteen, plan.csv
+        byte-identical at the shipped starts), in 12.1 s against 15.1 s and 4.8 s against 5.9 s
         (side by side); physical.yaml at T = 1200 s the same plan in 12.4 s against 15.4 s, in a
         1.5 m tank the same plans; with a PDF of 10 cm spread one draw better, one worse.
     smc_harmonics
