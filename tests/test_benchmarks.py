@@ -61,3 +61,34 @@ def test_helpers(bench_run):
     # first time after which the objective stays within 1% of the best (1.0)
     assert bench_plan.time_to_within(run, 1.0) == 2
     assert bench_plan.time_to_within({"history_objective": [2.0], "history_t_s": [0]}, 1.0) is None
+
+
+def test_draws_give_the_spread_of_j_and_compare_configs_side_by_side(tmp_path):
+    sys.path.insert(0, str(BENCH))
+    try:
+        import bench_draws
+    finally:
+        sys.path.remove(str(BENCH))
+    # --five in mixture.yaml's 3 m tank: exactly the start states of the README's statistics.
+    five = bench_draws.draws(BENCH.parent / "experiments" / "mixture.yaml", 2, True, [])
+    assert len(five) == 10 and five[0][1] == ["plan.initial_state.X=0.4", "plan.initial_state.Y=0.3",
+                                              "plan.initial_state.psi=0.6"]
+    assert five[1][1][0] == f"plan.initial_state.X={0.4 + 1e-9!r}"
+    out = tmp_path / "draws.json"
+    smoke = str(BENCH.parent / "experiments" / "smoke.yaml")
+    assert bench_draws.main([smoke, "--reps", "2", "--config", "", "--config", "max_iterations=2",
+                             "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert [s["n"] for s in res["summary"]] == [2, 2] and len(res["draws"]) == 2
+    # The default configuration is the spec's plan: the same J as fishexp's own solve.
+    import fishexp
+    from fishexp import build
+    from fishexp.planning import solve
+
+    spec = fishexp.load_spec(smoke)
+    own = solve(build.plan_problem(spec), build.plan_options(spec))
+    assert res["draws"][0]["config0"]["J"] == own.objective
+    # The second configuration is applied: its plans stop at two iterations.
+    assert all(d["config1"]["iterations"] <= 2 < d["config0"]["iterations"] for d in res["draws"])
+    with pytest.raises(SystemExit, match="no field 'nope'"):
+        bench_draws.configured(build.plan_options(spec), "search.nope=1")
