@@ -48,9 +48,11 @@ class GuessOptions:
         was dropped (here and from ``tour_thrusts``): over ten draws of mixture.yaml (five starts,
         two 1e-9 m moves) and four of physical.yaml no quarter-thrust guess won and the plans
         were the same without them (J equal to seven digits in all fourteen, plan.csv
-        byte-identical at the shipped starts), in 12.1 s against 15.1 s and 4.8 s against 5.9 s
-        (side by side); physical.yaml at T = 1200 s the same plan in 12.4 s against 15.4 s, in a
-        1.5 m tank the same plans; with a PDF of 10 cm spread one draw better, one worse.
+        byte-identical at the shipped starts), in 12.4 s against 15.5 s (mixture, mean of ten)
+        and 4.48 s against 4.84 s (physical, mean of eight; `benchmarks/bench_draws.py`, side by
+        side after a warm-up); physical.yaml at T = 1200 s the same plan in 12.4 s against
+        15.4 s, in a 1.5 m tank the same plans; with a PDF of 10 cm spread one draw better, one
+        worse.
     smc_harmonics
         Harmonic cut-offs of the coverage (SMC) heading law (``None``: the problem's ``K``).
     spirals, sweeps
