@@ -24,6 +24,8 @@ _REQUESTED = threading.Event()
 #: Nesting of :func:`catching` (a sweep's serial cases run inside the sweep's own): only the
 #: outermost clears the request, so a second Ctrl-C while the sweep cleans up is still ignored.
 _DEPTH = [0]
+#: What the request came from, for the record (`kill PID` from a scheduler is not a Ctrl-C).
+_SOURCE = ["Ctrl-C"]
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
@@ -33,6 +35,7 @@ def _handler(signum: int, frame: FrameType | None) -> None:
         # clean-up that records the run as interrupted.
         return
     _REQUESTED.set()
+    _SOURCE[0] = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
     raise KeyboardInterrupt
 
 
@@ -55,6 +58,7 @@ def catching() -> Iterator[None]:
     sys.unraisablehook = _quiet_unraisable(hook)
     if _DEPTH[0] == 0:
         _REQUESTED.clear()
+        _SOURCE[0] = "Ctrl-C"
     _DEPTH[0] += 1
     try:
         yield
@@ -80,6 +84,13 @@ def _quiet_unraisable(hook: Any) -> Any:
         hook(args)
 
     return quiet
+
+
+def message() -> str:
+    """How an interrupted run is recorded: ``interrupted (SIGTERM)`` after ``kill PID`` reached
+    this process's handler, else ``interrupted (Ctrl-C)`` (a sweep's pooled worker gets SIGINT
+    from its parent whatever stopped the sweep)."""
+    return f"interrupted ({_SOURCE[0]})"
 
 
 def check() -> None:

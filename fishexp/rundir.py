@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from fishexp import interrupts
 from fishexp.csvio import csv_text
 from fishexp.errors import InputError
 
@@ -206,7 +207,7 @@ class RunDirectory:
         try:
             yield self
         except KeyboardInterrupt:
-            self.finish("interrupted", "interrupted (Ctrl-C)", before_finish)
+            self.finish("interrupted", interrupts.message(), before_finish)
             raise
         except BaseException as exc:
             message = str(exc) or type(exc).__name__
@@ -217,7 +218,7 @@ class RunDirectory:
         except KeyboardInterrupt:
             # Ctrl-C while the report of a finished run is written (a sweep's pooled case
             # stayed "running" that way): the run did not end ok.
-            self.finish("interrupted", "interrupted (Ctrl-C)")
+            self.finish("interrupted", interrupts.message())
             raise
 
 

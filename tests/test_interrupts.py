@@ -76,7 +76,9 @@ def test_ctrl_c_in_a_run_exits_130_and_marks_it_interrupted(tmp_path: Path, sig:
     assert code == 130, err
     assert "Traceback" not in err and err.strip().endswith("interrupted")
     info = json.loads((out / "run.json").read_text())
-    assert info["status"] == "interrupted" and "interrupted" in info["error"]
+    # The record says what stopped it: a scheduler's `kill PID` is not a Ctrl-C.
+    said = "interrupted (SIGTERM)" if sig == signal.SIGTERM else "interrupted (Ctrl-C)"
+    assert info["status"] == "interrupted" and info["error"] == said
     assert not (out / "track.csv").exists()
 
 

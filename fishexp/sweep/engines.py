@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fishexp import interrupts
 from fishexp.errors import InputError
 
 #: Environment for worker processes: one BLAS/OpenMP thread each (2-core machines).
@@ -48,7 +49,7 @@ def run_case(config: dict[str, Any], command: str, case_dir: str, in_worker: boo
     except KeyboardInterrupt:
         if not in_worker:
             raise
-        return {"status": "interrupted", "metrics": {}, "error": "interrupted (Ctrl-C)",
+        return {"status": "interrupted", "metrics": {}, "error": interrupts.message(),
                 "wall_time_s": time.perf_counter() - t0}
     except Exception as exc:
         error = "; ".join(exc.problems) if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"

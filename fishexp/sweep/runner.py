@@ -185,7 +185,7 @@ def _serial(book: _Book, pending: list[Case], workers: int, client: Any) -> None
         try:
             result = run_case(case.config, command, _case_dir(book, case))
         except KeyboardInterrupt:
-            book.record(case, {"status": "interrupted", "error": "interrupted (Ctrl-C)"})
+            book.record(case, {"status": "interrupted", "error": interrupts.message()})
             raise
         book.record(case, result)
 
