@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -259,21 +258,15 @@ def sweep(sweep_file: Path, out: Path | None, workers: int | None, scheduler: st
 def _status_line(info: dict[str, Any]) -> str:
     """``show``'s line for a run: status, command, wall time (a running run: since when, and
     whether its process is still there)."""
-    import socket
+    from fishexp.rundir import process_gone
 
     status, error = info.get("status"), info.get("error")
     if status != "running":
         said = f" - {error}" if error else ""
         return f"{status} ({info.get('command')}, {info.get('wall_time_s')} s){said}"
     line = f"running ({info.get('command')}, started {info.get('start_time')}"
-    pid = info.get("pid")
-    if isinstance(pid, int) and info.get("host") == socket.gethostname():
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:  # killed without a chance to say so (kill -9, a crash)
-            return f"{line}; its process {pid} is gone: it stopped without recording how)"
-        except PermissionError:
-            pass  # (someone else's process of that number: alive)
+    if process_gone(info):  # killed without a chance to say so (kill -9, a crash)
+        return f"{line}; its process {info['pid']} is gone: it stopped without recording how)"
     return line + ")"
 
 

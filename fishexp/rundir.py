@@ -238,6 +238,46 @@ def read_json(path: Path, required: bool = True) -> dict[str, Any]:
     return data
 
 
+def process_gone(info: Mapping[str, Any]) -> bool:
+    """Whether the process a ``run.json`` names is known to be gone (on this host only; a
+    process of another user with that number counts as alive)."""
+    pid = info.get("pid")
+    if not isinstance(pid, int) or info.get("host") != socket.gethostname():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    try:  # a zombie (killed, its parent has not reaped it yet) is gone too (Linux only)
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def mark_stopped(path: Path, error: str, wait_s: float = 0.0) -> bool:
+    """Record a run whose process was killed before it could say so (a sweep's pooled worker
+    dies at once on a SIGTERM to the group) as ``interrupted`` with ``error``; only a
+    ``run.json`` that still says ``running`` and whose process is gone (within ``wait_s``: a
+    killed process takes a moment to vanish) is touched. Returns whether it was."""
+    run_json = Path(path) / "run.json"
+    try:
+        info = json.loads(run_json.read_text())
+    except (OSError, ValueError):
+        return False
+    if not isinstance(info, dict) or info.get("status") != "running":
+        return False
+    deadline = time.monotonic() + wait_s
+    while not process_gone(info):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+    info.update(status="interrupted", end_time=_now(), error=error)
+    atomic_write_json(run_json, info)
+    return True
+
+
 def read_run_status(path: Path) -> str | None:
     """The status in ``path/run.json``, or None when it is missing or unreadable."""
     try:

@@ -148,6 +148,15 @@ def test_sigterm_to_a_pooled_sweep_s_whole_group_stops_it_and_a_rerun_resumes(tm
     assert time.time() - t0 < 20  # (31 s with the workers handling it)
     summary = read_csv(out / "summary.csv")
     assert "failed" not in set(summary["status"]), summary["status"]
+    # The killed workers' cases say so, in their run.json and the summary alike (they said
+    # `running` for good, and the summary `pending`).
+    states = {d.name: _status(d) for d in (out / "cases").glob("*")}
+    assert "running" not in states.values() and "interrupted" in states.values(), states
+    said = dict(zip(summary["case"], summary["status"], strict=True))
+    assert all(said[k] == v for k, v in states.items() if v is not None), (said, states)
+    stopped = [json.loads((out / "cases" / k / "run.json").read_text()) for k, v in states.items()
+               if v == "interrupted"]
+    assert all(info["error"].startswith("interrupted (SIGTERM)") for info in stopped), stopped
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
     assert list(read_csv(out / "summary.csv")["status"]) == ["ok"] * 4

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 from fishexp.csvio import csv_text, read_csv
 from fishexp.errors import InputError
-from fishexp.rundir import RunDirectory, read_run_status
+from fishexp.rundir import RunDirectory, mark_stopped, read_run_status
 
 
 def test_run_json_goes_running_then_ok(tmp_path: Path) -> None:
@@ -89,3 +91,33 @@ def test_ctrl_c_while_the_report_of_a_finished_run_is_written_says_interrupted(t
     with pytest.raises(KeyboardInterrupt), run.running("run", [], seed=0, before_finish=report):
         pass
     assert read_run_status(run.path) == "interrupted"
+
+
+def _started(tmp_path: Path, name: str, pid: int | None = None) -> Path:
+    run = RunDirectory.create(name, out=tmp_path / name)
+    run.start("plan", ["fishexp", "plan"], seed=0)
+    if pid is not None:  # the run.json of a process that has gone since
+        info = json.loads(run.file("run.json").read_text())
+        run.write_json("run.json", {**info, "pid": pid})
+    return run.path
+
+
+def test_a_run_whose_process_is_gone_is_marked_stopped_and_a_live_one_is_not(tmp_path: Path) -> None:
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead = _started(tmp_path, "dead", int(gone.stdout))
+    alive = _started(tmp_path, "alive")  # this process
+    assert mark_stopped(dead, "interrupted (SIGTERM): its worker was stopped with the sweep")
+    info = json.loads((dead / "run.json").read_text())
+    assert info["status"] == "interrupted" and info["error"].startswith("interrupted (SIGTERM)")
+    assert info["end_time"] is not None
+    assert not mark_stopped(alive, "x", wait_s=0.05) and read_run_status(alive) == "running"
+
+
+def test_mark_stopped_never_touches_a_finished_run(tmp_path: Path) -> None:
+    run = RunDirectory.create("done", out=tmp_path / "done")
+    with run.running("plan", ["fishexp"], seed=0):
+        pass
+    before = (run.path / "run.json").read_bytes()
+    assert not mark_stopped(run.path, "x") and (run.path / "run.json").read_bytes() == before
+    assert not mark_stopped(tmp_path / "nowhere", "x")

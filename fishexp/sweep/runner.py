@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 from fishexp import interrupts
 from fishexp.errors import InputError
-from fishexp.rundir import atomic_write_text, read_json, read_run_status
+from fishexp.rundir import atomic_write_text, mark_stopped, read_json, read_run_status
 from fishexp.sweep.engines import (
     STOP_MARKER,
     dask_client,
@@ -216,24 +216,29 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
             done, waiting = cf.wait(waiting, timeout=0.2)
             for future in done:
                 if future.exception() is not None:  # its worker died with the pool: its run.json
-                    _record_from_disk(book, futures[future])  # says how far the case got
+                    _record_from_disk(book, futures[future], dead=True)  # says how far it got
                 else:
                     book.record(futures[future], future_result(future))
                 recorded.add(future)
             if not any(p.is_alive() for p in procs):  # (a SIGTERM to the group: no one to answer)
                 break
+        dead = not any(p.is_alive() for p in procs)
         for future in running:  # not back in time: the case's own run.json says how it ended
             if future not in recorded:
-                _record_from_disk(book, futures[future])
+                _record_from_disk(book, futures[future], dead)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _record_from_disk(book: _Book, case: Case) -> None:
-    """Record a case whose worker has not answered from its ``run.json``; one still running
-    (or never started) stays pending, and a re-run starts it afresh."""
+def _record_from_disk(book: _Book, case: Case, dead: bool = False) -> None:
+    """Record a case whose worker has not answered from its ``run.json``; one never started
+    stays pending, and a re-run starts it afresh. One that says ``running`` while its worker is
+    gone (``dead``: the pool says so; a SIGTERM to the whole group kills the workers on the
+    spot) is recorded ``interrupted``, in its own ``run.json`` too: it said ``running`` for good."""
     case_dir = Path(_case_dir(book, case))
+    mark_stopped(case_dir, f"{interrupts.message()}: its worker was stopped with the sweep",
+                 wait_s=2.0 if dead else 0.0)
     status = read_run_status(case_dir)
     if status in ("ok", "failed", "interrupted"):
         error = _read_json(case_dir / "run.json").get("error")
