@@ -366,6 +366,8 @@ def _best_finalist(ctx: _Context, report: search.SearchReport,
                                   parallel.workers(ctx.options.workers))
     for r, st, f in zip(runs, states, report.finalists, strict=True):
         vars(r).update(st)
+        if r.error is None and not ctx.saturates:
+            _into_boxes(ctx, r)  # compared as they will be kept (riccati's plan may cross its box)
         report.polished(f.name, r.objective, len(r.history) - 1,
                         None if r.error is None else str(r.error))
     ok = [i for i, r in enumerate(runs) if r.error is None] or list(range(len(runs)))

@@ -157,6 +157,35 @@ def test_every_finalist_is_polished_and_the_lowest_kept_whatever_the_workers() -
     np.testing.assert_array_equal(r1.w, r.w)
 
 
+def test_riccati_finalists_are_compared_as_kept_after_the_projection_into_their_boxes(monkeypatch) -> None:
+    # riccati's descent does not saturate: its plan ends with one projection into the boxes,
+    # which changes J. The winner must be the finalist lowest *after* it (it was chosen before).
+    from dataclasses import replace as dc_replace
+
+    from fishexp.planning import pto
+
+    p, opts = mixture("plan.horizon=100", "plan.max_iterations=40", "plan.descent=riccati")
+    highest: list[float] = []
+
+    def reversed_by_projection(ctx: pto._Context, run: pto._Run) -> None:
+        # Stand-in for a projection that costs the better finalist more than the other; as the
+        # real one, a no-op on a plan already projected.
+        if getattr(run, "_projected", False):
+            return
+        run._projected = True  # type: ignore[attr-defined]
+        if not highest:
+            highest.append(run.objective)
+        factor = 0.5 if run.objective > highest[0] else 2.0
+        run.parts = dc_replace(run.parts, objective=run.objective * factor)
+
+    monkeypatch.setattr(pto, "_into_boxes", reversed_by_projection)
+    r = solve(p, replace(opts, workers=1))
+    polished = {c["guess"]: c["objective_polished"] for c in r.info["search_candidates"]
+                if "objective_polished" in c}
+    assert len(polished) == 2
+    assert r.objective == min(polished.values()) == polished[r.info["initial_guess"]]
+
+
 def test_a_finalist_is_polished_as_the_winner_would_be_even_through_lm_retries(monkeypatch) -> None:
     # A Levenberg-Marquardt retry is an iterate() call that adds no history entry: the finalists'
     # polish must stop by the same rule as the winner's, or the winner is polished further after
