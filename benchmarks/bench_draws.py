@@ -82,6 +82,14 @@ def draws(spec_path: Path, reps: int, five: bool, overrides: list[str]) -> list[
     return out
 
 
+def winner_ranks(info: dict[str, Any]) -> list[int]:
+    """The winning guess's rank after each search stage (0: best; which cut would have lost it)."""
+    winner = info.get("initial_guess")
+    record = next((c for c in info.get("search_candidates", []) if c["guess"] == winner), {})
+    return [record[k] for k in sorted((k for k in record if k.startswith("rank_stage")),
+                                      key=lambda k: int(k.removeprefix("rank_stage")))]
+
+
 def summary(J: list[float], T: list[float]) -> dict[str, float]:
     logs = [math.log(j) for j in J if j > 0 and math.isfinite(j)]
     s = sorted(J)
@@ -123,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             J[i].append(r.objective)
             T[i].append(dt)
             row[f"config{i}"] = {"J": r.objective, "time_s": dt, "iterations": r.iterations,
-                                 "winner": r.info.get("initial_guess")}
+                                 "winner": r.info.get("initial_guess"), "winner_ranks": winner_ranks(r.info)}
         rows.append(row)
         print(label, " | ".join(f"c{i} J {row[f'config{i}']['J']:.7g} {row[f'config{i}']['time_s']:.1f} s"
                                 for i in order), flush=True)

@@ -92,3 +92,8 @@ def test_draws_give_the_spread_of_j_and_compare_configs_side_by_side(tmp_path):
     assert all(d["config1"]["iterations"] <= 2 < d["config0"]["iterations"] for d in res["draws"])
     with pytest.raises(SystemExit, match="no field 'nope'"):
         bench_draws.configured(build.plan_options(spec), "search.nope=1")
+    # The winner's rank after each stage, in stage order (stage 10 after stage 2); none unsearched.
+    info = {"initial_guess": "b", "search_candidates": [
+        {"guess": "a", "rank_stage1": 0},
+        {"guess": "b", "rank_stage10": 1, "rank_stage1": 3, "rank_stage2": 0}]}
+    assert bench_draws.winner_ranks(info) == [3, 0, 1] and bench_draws.winner_ranks({}) == []
