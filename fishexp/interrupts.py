@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -86,10 +87,35 @@ def _quiet_unraisable(hook: Any) -> Any:
     return quiet
 
 
+#: In a sweep's pooled worker, its sweep's stop marker (:func:`reason_from`).
+_REASON_FILE: list[Path | None] = [None]
+
+
+@contextlib.contextmanager
+def reason_from(path: Path) -> Iterator[None]:
+    """Within the block, :func:`message` says what the file at ``path`` says when it holds a
+    reason: a sweep's pooled worker gets SIGINT from its parent whatever stopped the sweep (a
+    ``kill PID`` too), and the parent writes why into the sweep's stop marker first."""
+    previous = _REASON_FILE[0]
+    _REASON_FILE[0] = Path(path)
+    try:
+        yield
+    finally:
+        _REASON_FILE[0] = previous
+
+
 def message() -> str:
     """How an interrupted run is recorded: ``interrupted (SIGTERM)`` after ``kill PID`` reached
-    this process's handler, else ``interrupted (Ctrl-C)`` (a sweep's pooled worker gets SIGINT
-    from its parent whatever stopped the sweep)."""
+    this process's handler, else ``interrupted (Ctrl-C)``; in a sweep's pooled worker, the
+    reason its parent recorded (:func:`reason_from`)."""
+    file = _REASON_FILE[0]
+    if file is not None:
+        try:
+            said = file.read_text(encoding="utf-8").strip()
+        except OSError:
+            said = ""
+        if said.startswith("interrupted (") and "\n" not in said:
+            return said
     return f"interrupted ({_SOURCE[0]})"
 
 

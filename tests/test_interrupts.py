@@ -123,6 +123,12 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
     said = dict(zip(summary["case"], summary["status"], strict=True))
     assert all(said[k] == v for k, v in states.items() if v is not None), (said, states)
     assert all(s == "pending" for k, s in said.items() if k not in states), (said, states)
+    # Why, as the sweep itself was stopped (`kill PID` reaches the workers as their parent's
+    # SIGINT: they said Ctrl-C).
+    why = "interrupted (SIGTERM)" if sig == signal.SIGTERM else "interrupted (Ctrl-C)"
+    errors = [json.loads((out / "cases" / k / "run.json").read_text())["error"]
+              for k, v in states.items() if v == "interrupted"]
+    assert errors and all(e.startswith(why) for e in errors), errors
     finished = [k for k, s in states.items() if s == "ok"]
     before = {k: (out / "cases" / k / "run.json").stat().st_mtime_ns for k in finished}
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

@@ -63,9 +63,11 @@ STOP_MARKER = ".interrupted"
 
 def run_case_in_worker(config: dict[str, Any], command: str, case_dir: str) -> dict[str, Any]:
     """:func:`run_case` in a pool or Dask worker; a case queued before Ctrl-C is not started."""
-    if (Path(case_dir).parent.parent / STOP_MARKER).exists():
+    marker = Path(case_dir).parent.parent / STOP_MARKER
+    if marker.exists():
         return {"status": "pending", "metrics": {}, "error": None, "wall_time_s": 0.0}
-    return run_case(config, command, case_dir, in_worker=True)
+    with interrupts.reason_from(marker):
+        return run_case(config, command, case_dir, in_worker=True)
 
 
 def warm_worker() -> None:

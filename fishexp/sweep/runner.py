@@ -208,7 +208,7 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
             # callback) is still recorded: stop within half a second, not after the next case.
             interrupts.check()
     except KeyboardInterrupt:
-        (book.out / STOP_MARKER).touch()
+        _stop(book)
         procs = interrupt_pool(pool)
         running = [f for f in futures if f not in recorded and not f.cancelled()]
         waiting, deadline = set(running), time.monotonic() + INTERRUPT_GRACE_S
@@ -229,6 +229,12 @@ def _pool(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _stop(book: _Book) -> None:
+    """Write the stop marker, with why (a pooled worker then records the sweep's reason: it is
+    sent SIGINT whatever stopped the sweep; ``interrupts.reason_from``)."""
+    atomic_write_text(book.out / STOP_MARKER, interrupts.message() + "\n")
 
 
 def _record_from_disk(book: _Book, case: Case, dead: bool = False) -> None:
@@ -257,6 +263,6 @@ def _dask(book: _Book, pending: list[Case], workers: int, client: Any) -> None:
             book.record(futures[future], future_result(future))
             interrupts.check()
     except KeyboardInterrupt:
-        (book.out / STOP_MARKER).touch()
+        _stop(book)
         client.cancel(list(futures))
         raise
