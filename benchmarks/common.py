@@ -16,6 +16,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 EXPERIMENTS = ROOT / "experiments"
+#: The planner benchmark's problems (experiments/<name>.yaml).
+PROBLEMS = ("paper", "physical", "mixture")
 
 #: Single-threaded numerics everywhere (set before numpy/casadi load BLAS in run.py).
 THREAD_ENV = {
