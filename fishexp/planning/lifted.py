@@ -36,8 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from fishexp import interrupts
-from fishexp.planning import parallel
+from fishexp import interrupts, parallel
 from fishexp.planning.dynamics import horizon, step_functions
 from fishexp.planning.guesses import initial_guess
 from fishexp.planning.ipopt import ipopt_history, iterate_recorder

@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from fishexp import interrupts
-from fishexp.planning import firstorder, guesses, parallel, search, structured
+from fishexp import interrupts, parallel
+from fishexp.planning import firstorder, guesses, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction

@@ -17,7 +17,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from fishexp.planning import coverage, parallel
+from fishexp import parallel
+from fishexp.planning import coverage
 from fishexp.planning.buffered import BufferedFunction
 from fishexp.planning.dynamics import step_functions
 from fishexp.planning.options import GuessOptions

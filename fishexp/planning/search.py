@@ -36,7 +36,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fishexp.planning import guesses, parallel, rollout
+from fishexp import parallel
+from fishexp.planning import guesses, rollout
 from fishexp.planning.dynamics import Horizon, lqr_gains
 from fishexp.planning.options import PtoOptions, SearchOptions
 from fishexp.planning.problem import THRUST_INDEX, PlanningError, PlanProblem, objective_parts

@@ -6,12 +6,13 @@ The same function serves the commands (right after they write their CSVs) and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from fishexp import build, plots
+from fishexp import build, parallel, plots
 from fishexp.config import ExperimentSpec, load_spec
 from fishexp.csvio import read_csv
 from fishexp.report.formatting import with_unit
@@ -70,14 +71,31 @@ def _applied_rates(spec: ExperimentSpec, track: dict[str, np.ndarray]) -> dict[s
     return {"t": t[1:], **rates}
 
 
+#: One figure: draws it and writes its file, returning the path.
+Job = Callable[[], Path]
+
+
 def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     """Draw every figure whose data the run directory holds; returns the files written.
-    ``animation``: draw the animations (default: as the spec's ``report.animation`` says)."""
-    run_dir = Path(run_dir)
+    ``animation``: draw the animations (default: as the spec's ``report.animation`` says).
+
+    The figures are independent: they are drawn on the cores this process may use (forked
+    workers, :mod:`fishexp.parallel`; one inside a sweep's workers), the animations first (the
+    longest jobs), and the files are the same whatever the worker count."""
+    return parallel.map_ordered(_run_job, jobs(Path(run_dir), animation), parallel.available_workers())
+
+
+def _run_job(job: Job) -> Path:
+    return job()
+
+
+def jobs(run_dir: Path, animation: bool | None = None) -> list[Job]:
+    """The figures :func:`draw` draws, as jobs, the animations first."""
     spec = load_spec(run_dir / "config.yaml")
     animate = spec.report.animation if animation is None else animation
     out = run_dir / "figures"
-    written: list[Path] = []
+    first: list[Job] = []  # the animations
+    rest: list[Job] = []
     # (checked columns: a damaged file is bad input naming it, not a TypeError in a figure)
     plan = read_columns(run_dir / "plan.csv", PLAN_COLUMNS) if (run_dir / "plan.csv").exists() else None
     track = read_columns(run_dir / "track.csv", TRACK_COLUMNS) if (run_dir / "track.csv").exists() else None
@@ -85,78 +103,98 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
         sim = read_columns(run_dir / "simulation.csv", SIMULATION_COLUMNS)
         title = (f"{spec.model.preset}: alpha0 = {np.degrees(sim['alpha0'][0]):.4g} deg, "
                  f"alpha_a = {np.degrees(sim['alpha_a'][0]):.4g} deg")
-        written.append(plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))
+        rest.append(lambda: plots.save(plots.simulation_figure(sim, title), out / "simulation.png"))
     if (run_dir / "explore.csv").exists():
-        written.extend(_draw_explore(run_dir, spec, out, animate))
+        animations, figures = _explore_jobs(run_dir, spec, out, animate)
+        first.extend(animations)
+        rest.extend(figures)
     if plan is None and track is None:
-        return written
+        return first + rest
     xg, yg, dens = density_grid(spec)
-    written.append(plots.save(plots.pdf_surface_figure(xg, yg, dens), out / "pdf_surface.png"))
+    rest.append(lambda: plots.save(plots.pdf_surface_figure(xg, yg, dens), out / "pdf_surface.png"))
     if plan is not None:
-        written.append(plots.save(plots.plan_over_pdf_figure(plan, xg, yg, dens), out / "plan.png"))
-        boxes = _bounds(spec, spec.plan.inputs)
-        written.append(plots.save(plots.inputs_figure(plan, boxes, "planned inputs"),
-                                  out / "plan_inputs.png"))
-        rates = _rate_bounds(spec, spec.plan.inputs)
-        names = ("w1", "w2")
-        label = _rate_label(spec.plan.inputs)
-        written.append(plots.save(plots.rates_figure(plan, names, rates, f"planned rates {label}"),
-                                  out / "plan_rates.png"))
-        if (run_dir / "plan_iterations.csv").exists():
-            it = read_columns(run_dir / "plan_iterations.csv", ITERATION_COLUMNS)
-            written.append(plots.save(plots.convergence_figure(it), out / "plan_convergence.png"))
+        rest.extend(_plan_jobs(run_dir, spec, out, plan, (xg, yg, dens)))
     if track is not None:
-        if plan is not None:
-            written.append(plots.save(plots.tracking_figure(plan, track, xg, yg, dens), out / "tracking.png"))
-        t_end = float(plan["t"][-1]) if plan is not None else None
-        written.append(plots.save(plots.errors_figure(track, t_end), out / "tracking_errors.png"))
-        estimates = estimate_names(track)
-        if estimates:  # offset-free NMPC
-            plant = build.plant_model(spec)
-            written.append(plots.save(plots.estimates_figure(
-                track, estimates, lambda a0: np.asarray(plant.k_moment(a0), dtype=float)),
-                out / "track_estimates.png"))
-        boxes = _bounds(spec, spec.track.inputs)
-        written.append(plots.save(plots.inputs_figure(track, boxes, "applied inputs", step=True),
-                                  out / "track_inputs.png"))
-        written.append(plots.save(
-            plots.rates_figure(_applied_rates(spec, track), ("w1", "w2"),
-                               _rate_bounds(spec, spec.track.inputs),
-                               "applied input changes / delta " + _rate_label(spec.track.inputs)),
-            out / "track_rates.png"))
-        if (run_dir / "track_solver.csv").exists():
-            solver = read_columns(run_dir / "track_solver.csv", SOLVER_COLUMNS)
-            written.append(plots.save(plots.solve_time_figure(solver, spec.track.sample_time),
-                                      out / "track_solve_time.png"))
         if animate:
             from fishexp.report.animation import write_tracking_animation
 
-            written.append(write_tracking_animation(out / "tracking.gif", plan, track, (xg, yg, dens),
-                                                    spec.domain.size))
-    return written
+            first.append(lambda: write_tracking_animation(out / "tracking.gif", plan, track, (xg, yg, dens),
+                                                          spec.domain.size))
+        rest.extend(_track_jobs(run_dir, spec, out, plan, track, (xg, yg, dens)))
+    return first + rest
 
 
-def _draw_explore(run_dir: Path, spec: ExperimentSpec, out: Path, animate: bool) -> list[Path]:
-    """The figures (and ``explore.gif``) of an exploration run, from its files."""
+def _plan_jobs(run_dir: Path, spec: ExperimentSpec, out: Path, plan: dict[str, np.ndarray],
+               density: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[Job]:
+    xg, yg, dens = density
+    boxes, rates = _bounds(spec, spec.plan.inputs), _rate_bounds(spec, spec.plan.inputs)
+    label = _rate_label(spec.plan.inputs)
+    out_jobs: list[Job] = [
+        lambda: plots.save(plots.plan_over_pdf_figure(plan, xg, yg, dens), out / "plan.png"),
+        lambda: plots.save(plots.inputs_figure(plan, boxes, "planned inputs"), out / "plan_inputs.png"),
+        lambda: plots.save(plots.rates_figure(plan, ("w1", "w2"), rates, f"planned rates {label}"),
+                           out / "plan_rates.png"),
+    ]
+    if (run_dir / "plan_iterations.csv").exists():
+        it = read_columns(run_dir / "plan_iterations.csv", ITERATION_COLUMNS)
+        out_jobs.append(lambda: plots.save(plots.convergence_figure(it), out / "plan_convergence.png"))
+    return out_jobs
+
+
+def _track_jobs(run_dir: Path, spec: ExperimentSpec, out: Path, plan: dict[str, np.ndarray] | None,
+                track: dict[str, np.ndarray],
+                density: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[Job]:
+    xg, yg, dens = density
+    out_jobs: list[Job] = []
+    if plan is not None:
+        out_jobs.append(lambda: plots.save(plots.tracking_figure(plan, track, xg, yg, dens),
+                                           out / "tracking.png"))
+    t_end = float(plan["t"][-1]) if plan is not None else None
+    out_jobs.append(lambda: plots.save(plots.errors_figure(track, t_end), out / "tracking_errors.png"))
+    estimates = estimate_names(track)
+    if estimates:  # offset-free NMPC
+        plant = build.plant_model(spec)
+        out_jobs.append(lambda: plots.save(plots.estimates_figure(
+            track, estimates, lambda a0: np.asarray(plant.k_moment(a0), dtype=float)),
+            out / "track_estimates.png"))
+    boxes, rate_bounds = _bounds(spec, spec.track.inputs), _rate_bounds(spec, spec.track.inputs)
+    applied = _applied_rates(spec, track)
+    title = "applied input changes / delta " + _rate_label(spec.track.inputs)
+    out_jobs.append(lambda: plots.save(plots.inputs_figure(track, boxes, "applied inputs", step=True),
+                                       out / "track_inputs.png"))
+    out_jobs.append(lambda: plots.save(plots.rates_figure(applied, ("w1", "w2"), rate_bounds, title),
+                                       out / "track_rates.png"))
+    if (run_dir / "track_solver.csv").exists():
+        solver = read_columns(run_dir / "track_solver.csv", SOLVER_COLUMNS)
+        out_jobs.append(lambda: plots.save(plots.solve_time_figure(solver, spec.track.sample_time),
+                                           out / "track_solve_time.png"))
+    return out_jobs
+
+
+def _explore_jobs(run_dir: Path, spec: ExperimentSpec, out: Path,
+                  animate: bool) -> tuple[list[Job], list[Job]]:
+    """The animation and the figures of an exploration run, from its files."""
     from fishexp import explore_plots as ep
     from fishexp.results import ExploreResult
 
     res = ExploreResult.read(run_dir, _explore_metrics(run_dir), spec)
-    written = [
-        plots.save(ep.path_figure(res.data, res.maps, res.metrics), out / "explore_path.png"),
-        plots.save(ep.snapshots_figure(res.maps, res.readings, res.replans, res.metrics),
-                   out / "explore_snapshots.png"),
-        plots.save(ep.errors_figure(res.replans, res.metrics, spec.explore.localize_radius),
-                   out / "explore_errors.png"),
-        plots.save(plots.inputs_figure(res.data, _bounds(spec, spec.track.inputs), "applied inputs",
-                                       step=True), out / "explore_inputs.png"),
+    boxes = _bounds(spec, spec.track.inputs)
+    figures: list[Job] = [
+        lambda: plots.save(ep.path_figure(res.data, res.maps, res.metrics), out / "explore_path.png"),
+        lambda: plots.save(ep.snapshots_figure(res.maps, res.readings, res.replans, res.metrics),
+                           out / "explore_snapshots.png"),
+        lambda: plots.save(ep.errors_figure(res.replans, res.metrics, spec.explore.localize_radius),
+                           out / "explore_errors.png"),
+        lambda: plots.save(plots.inputs_figure(res.data, boxes, "applied inputs", step=True),
+                           out / "explore_inputs.png"),
     ]
+    animations: list[Job] = []
     if animate:
         from fishexp.report.explore_animation import write_explore_animation
 
-        written.append(write_explore_animation(out / "explore.gif", res.data, res.readings, res.maps,
-                                               res.metrics))
-    return written
+        animations.append(lambda: write_explore_animation(out / "explore.gif", res.data, res.readings,
+                                                          res.maps, res.metrics))
+    return animations, figures
 
 
 def _explore_metrics(run_dir: Path) -> dict[str, Any]:

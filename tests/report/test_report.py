@@ -108,6 +108,26 @@ def test_the_animation_is_small_and_can_be_turned_off(runs: tuple[Path, Path], t
     assert "tracking.gif" not in (off / "report.html").read_text()
 
 
+def test_the_figures_are_the_same_files_on_one_core_or_several(runs: tuple[Path, Path], tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    # draw() runs its figures in forked workers: the same files, byte for byte, as one process.
+    from fishexp import parallel, report
+
+    drawn = {}
+    for n in (1, 2):
+        copy = tmp_path / f"w{n}"
+        shutil.copytree(runs[0], copy)
+        shutil.rmtree(copy / "figures")
+        monkeypatch.setattr(parallel, "available_workers", lambda n=n: n)
+        paths = report.draw(copy)
+        assert [p.parent for p in paths] == [copy / "figures"] * len(paths)
+        drawn[n] = {p.name: p.read_bytes() for p in paths}
+        assert sorted(drawn[n]) == sorted(p.name for p in (copy / "figures").iterdir())
+    assert "tracking.gif" in drawn[1] and len(drawn[1]) >= 10
+    assert drawn[1].keys() == drawn[2].keys()
+    assert [k for k in drawn[1] if drawn[1][k] != drawn[2][k]] == []
+
+
 def test_a_failed_run_says_why_first(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import fishexp.tracking as tracking
 

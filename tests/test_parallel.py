@@ -1,4 +1,4 @@
-"""Candidates on several cores (fishexp.planning.parallel): the same results in the same order as
+"""Candidates on several cores (fishexp.parallel): the same results in the same order as
 one process, errors raised here, no worker left behind, and the plan independent of the count."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import fishexp
-from fishexp import build
-from fishexp.planning import parallel, solve
+from fishexp import build, parallel
+from fishexp.planning import solve
 from fishexp.planning.problem import PlanningError
 from tests.helpers import EXPERIMENTS
 

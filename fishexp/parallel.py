@@ -1,7 +1,8 @@
-"""Independent candidates on several cores: forked workers that inherit the task.
+"""Independent jobs on several cores: forked workers that inherit the task.
 
 The planner's candidates (the multi-start's, the global search's stage by stage) are
-independent PTO descents on one problem. Their step functions are CasADi objects compiled in
+independent PTO descents on one problem; a run's figures are independent drawings
+(:func:`fishexp.report.draw`). Their step functions are CasADi objects compiled in
 this process; a *forked* worker inherits them as they are, where a spawned one would rebuild
 (and recompile) them, so nothing but the results is pickled. This process works too, and every
 process takes the next item as it becomes free: on two cores that is one fork per call (about
