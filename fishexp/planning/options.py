@@ -62,11 +62,11 @@ class GuessOptions:
         once, the shortest visiting orders) over the ``max_peaks`` highest peaks, swum at each of
         ``tour_thrusts``; 0: none. (mixture.yaml: at full thrust the tours ranked 31st-37th of 38.)
         The tours at 0.4 besides 0.5: over ten draws of mixture.yaml (``bench_draws.py --five
-        --reps 1`` and ``--reps 5``, side by side) geometric mean J 6.9% lower (five draws better
-        by 5-24%, four the same, one 3.4% worse; 0.001039 and 0.001053 from two 1e-9 rad turns of
-        the shipped start, where 0.5 alone gave 0.001335 and 0.001319; the shipped start itself
-        the same plan, J 0.0010994), in 1.2-1.4x the time (12.2 s against 9.5 s, means); 0.4,
-        0.5 and 0.6: 7.8% in 1.38x; 0.5 and 0.6: the same J at the shipped start's turns.
+        --reps 1`` and ``--reps 5``, side by side) geometric mean J 6.9% lower (three draws
+        better by 20-24%, six the same, one 3.4% worse; 0.001039 and 0.001053 from two 1e-9 rad
+        turns of the shipped start, where 0.5 alone gave 0.001335 and 0.001319; the shipped start
+        itself the same plan, J 0.0010994), in 1.2-1.4x the time (12.2 s against 9.5 s, means);
+        0.4, 0.5 and 0.6: 7.8% in 1.38x; 0.5 and 0.6: the same J at the shipped start's turns.
         Single-peak problems have no tours (physical.yaml: unchanged).
     lookahead
         Pure-pursuit look-ahead in turning radii (full turn, cruise thrust).
