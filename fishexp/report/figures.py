@@ -6,6 +6,7 @@ The same function serves the commands (right after they write their CSVs) and
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -82,7 +83,22 @@ def draw(run_dir: Path, animation: bool | None = None) -> list[Path]:
     The figures are independent: they are drawn on the cores this process may use (forked
     workers, :mod:`fishexp.parallel`; one inside a sweep's workers), the animations first (the
     longest jobs), and the files are the same whatever the worker count."""
-    return parallel.map_ordered(_run_job, jobs(Path(run_dir), animation), parallel.available_workers())
+    run_dir = Path(run_dir)
+    todo = jobs(run_dir, animation)
+    try:
+        return parallel.map_ordered(_run_job, todo, parallel.available_workers())
+    except BaseException:
+        _remove_partial(run_dir / "figures")
+        raise
+
+
+def _remove_partial(figdir: Path) -> None:
+    """Remove the temporary files of figure writes cut short: a forked worker killed mid-write
+    (on Ctrl-C, or when another figure failed) cannot remove its own (``.NAME.png.XXXX.tmp`` of
+    ``rundir.atomic_write_bytes``, ``.NAME.XXXX.gif`` of ``animation.write_gif``)."""
+    for tmp in [*figdir.glob(".*.png.*.tmp"), *figdir.glob(".*.gif")]:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def _run_job(job: Job) -> Path:

@@ -128,6 +128,28 @@ def test_the_figures_are_the_same_files_on_one_core_or_several(runs: tuple[Path,
     assert [k for k in drawn[1] if drawn[1][k] != drawn[2][k]] == []
 
 
+def test_figures_cut_short_leave_no_temporary_files(runs: tuple[Path, Path], tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    # A forked figure worker killed mid-write (Ctrl-C) cannot remove its temporary file: draw()
+    # does, and the interrupt goes on.
+    from fishexp import parallel, report
+
+    copy = tmp_path / "cut"
+    shutil.copytree(runs[0], copy)
+    figures = copy / "figures"
+
+    def killed_mid_write(fn, items, workers):  # what a killed worker leaves
+        (figures / ".plan.png.k2j4.tmp").write_bytes(b"half a png")
+        (figures / ".tracking.x8y1.gif").write_bytes(b"half a gif")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(parallel, "map_ordered", killed_mid_write)
+    with pytest.raises(KeyboardInterrupt):
+        report.draw(copy)
+    assert sorted(p.name for p in figures.iterdir() if p.name.startswith(".")) == []
+    assert (figures / "plan.png").is_file()  # the figures of before stay
+
+
 def test_a_failed_run_says_why_first(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import fishexp.tracking as tracking
 
