@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -99,23 +100,30 @@ def test_ctrl_c_in_a_sweep_marks_the_running_case_interrupted_and_a_rerun_resume
     # Four small cases (a few planner iterations, one second of closed loop).
     sweep = smoke_sweep(tmp_path, "  plan.ergodic_weight: [10.0, 20.0]\n  track.Q: [0.9, 2.0]\n"
                                   "  plan.max_iterations: [4]\n  track.duration: [1.0]\n")
-    out = tmp_path / "out"
-    cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
-    proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=start,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        cmd = [*FISHEXP, "sweep", str(sweep), "--workers", str(workers), "--out", str(out), "-q"]
+        proc = subprocess.Popen(cmd, start_new_session=True, preexec_fn=start,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
-    def one_ok_and_one_running() -> bool:
-        states = [_status(d) for d in (out / "cases").glob("*")] if (out / "cases").is_dir() else []
-        return "ok" in states and "running" in states
+        def one_ok_and_one_running(out: Path = out) -> bool:
+            states = [_status(d) for d in (out / "cases").glob("*")] if (out / "cases").is_dir() else []
+            return "ok" in states and "running" in states
 
-    _wait(one_ok_and_one_running)
-    code, err = _ctrl_c(proc, group, sig)
-    assert code == 130, err
-    _wait(lambda: _group_gone(proc.pid), timeout=30)  # no worker left behind (its own group)
-    assert "Traceback" not in err
-    assert f"--out {out} resumes it" in err  # where the finished cases are, how to go on
-    states = {d.name: _status(d) for d in (out / "cases").glob("*")}
-    assert "interrupted" in states.values() and "failed" not in states.values()
+        _wait(one_ok_and_one_running)
+        code, err = _ctrl_c(proc, group, sig)
+        assert code == 130, err
+        _wait(functools.partial(_group_gone, proc.pid), timeout=30)  # no worker left behind (its own group)
+        assert "Traceback" not in err
+        assert f"--out {out} resumes it" in err  # where the finished cases are, how to go on
+        states = {d.name: _status(d) for d in (out / "cases").glob("*")}
+        assert "failed" not in states.values()
+        if "interrupted" in states.values():
+            break
+        # The case seen running finished as the signal came (it is ok, the next one had no
+        # run.json yet: seen under load in a full test run): nothing was interrupted; again.
+        assert all(v in ("ok", None) for v in states.values()), states
+    assert "interrupted" in states.values()
     summary = read_csv(out / "summary.csv")
     assert "interrupted" in set(summary["status"]) and "failed" not in set(summary["status"])
     # The summary says what each case's own run.json says (queued cases: pending, no directory;
