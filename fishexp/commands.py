@@ -107,6 +107,12 @@ def _search_echo(echo: Echo) -> Callable[[dict[str, Any]], None]:
         elif kind == "stage_done":
             echo(f"  search stage {ev['stage']}/{ev['stages']}: best J {ev['best_objective']:.6g} "
                  f"({ev['best_guess']}) at {ev['time_s']:.3g} s")
+        elif kind == "coarse_polish":
+            echo(f"  polishing {len(ev['finalists'])} finalist(s) at K = {ev['harmonics']}, rates held "
+                 f"{ev['coarsen']} samples")
+        elif kind == "coarse_polish_done":
+            best = min(ev["objectives"])
+            echo(f"  coarse polish done in {ev['time_s']:.3g} s: best J {best:.6g}")
         elif kind == "polish" and len(ev["finalists"]) > 1:
             echo(f"  polishing {len(ev['finalists'])} finalists at K = {ev['harmonics']}: "
                  + ", ".join(ev["finalists"]))

@@ -154,6 +154,19 @@ class SearchOptions:
         crowded other guesses out (a two-peak mixture 8% worse; the same with one place per guess
         and its twin); floors 0.35 and 0.65 besides 0.5 in one pool: one start 8% better, one 5%
         worse. 0: off.
+    polish_coarsen, polish_tolerance, polish_fine_iterations
+        The finalists' coarse polish (:mod:`fishexp.planning.coarse`): before the polish on the
+        problem's grid, each finalist descends at all ``K`` harmonics with its rates held over
+        ``polish_coarsen`` samples (halved until it divides ``N`` and leaves ``min_samples``
+        intervals; 1: off) to ``polish_tolerance`` times ``plan.tolerance``, with what the
+        stages left of ``max_iterations`` but ``polish_fine_iterations``. Measured side by side
+        (``benchmarks/bench_draws.py``, coarsen 4, tolerance 0.1 against none): mixture.yaml at
+        its start J 0.0010669 against 0.0010994 in 11.1 s against 12.6 s (two draws each:
+        geometric mean 0.0010917 against 0.0011100), physical.yaml 0.0007388 against 0.0007404
+        in 3.7 s against 4.1 s; over the five start states of ``--five`` (``max_iterations``
+        600) every mixture draw better by 1-5.5% (geometric mean 0.0013906 against 0.0014383) in
+        0.95x the time. A tolerance of 0.01 in a budget of 300: mixture geometric mean 0.0013797
+        in 1.1x the time. The fine polish then needs 1-7 iterations.
     """
 
     min_n: int = 200
@@ -169,10 +182,17 @@ class SearchOptions:
     structured: StructuredOptions = StructuredOptions(min_n=0)
     thrust_floor: float = 0.5
     floored: tuple[str, ...] = ("tour-",)
+    polish_coarsen: int = 4
+    polish_tolerance: float = 0.1
+    polish_fine_iterations: int = 10
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.thrust_floor < 1.0:  # 1: a box of zero width (the barrier divides by it)
             raise ValueError(f"thrust_floor must be in [0, 1), got {self.thrust_floor}")
+        if self.polish_coarsen < 1 or not self.polish_tolerance > 0 or self.polish_fine_iterations < 1:
+            raise ValueError(f"polish_coarsen and polish_fine_iterations must be at least 1 and "
+                             f"polish_tolerance positive, got {self.polish_coarsen}, "
+                             f"{self.polish_fine_iterations}, {self.polish_tolerance}")
 
 
 @dataclass(frozen=True)

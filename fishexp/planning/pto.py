@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts, parallel
-from fishexp.planning import firstorder, guesses, search, structured
+from fishexp.planning import coarse, firstorder, guesses, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction
@@ -284,7 +284,8 @@ def solve_pto(
     history is that of the winning start. On long horizons the starts are the finalists of the
     global search (:func:`fishexp.planning.search.global_search`), each polished and the lowest
     kept, recorded in ``info``; ``search_callback`` then receives its progress records (each
-    stage's start and end, see ``global_search``; ``event: "polish"`` with the ``finalists``'
+    stage's start and end, see ``global_search``; the coarse polish's start and end,
+    :func:`fishexp.planning.coarse.coarse_polished`; ``event: "polish"`` with the ``finalists``'
     names and ``harmonics`` before their polish, and after a polish of several finalists side
     by side ``event: "polish_done"`` with their ``objectives``, the ``winner`` and ``time_s``).
     """
@@ -354,6 +355,10 @@ def _best_finalist(ctx: _Context, report: search.SearchReport,
     there are (each with what its stages left of the budget), and the winner is marked in the
     report. Why several: which finalist polishes best is a lottery that rounding decides
     (SearchOptions.stages)."""
+    # Hook (coarse.py): the finalists' descent first on a coarser grid, at a quarter the cost.
+    report.finalists, compile_s = coarse.coarse_polished(ctx, report.finalists, _Context, _Run,
+                                                              on_event)
+    report.compile_time_s += compile_s
     runs = [_Run(ctx, f.z, f.w) for f in report.finalists]
     names = [f.name for f in report.finalists]
     if on_event is not None:

@@ -360,7 +360,10 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     assert sum("+floor" not in n for n in survived) == keep
     assert sum("+floor" in n for n in survived) == min(keep, len(tours))
     floor = 0.5 if m["initial_guess"].endswith("+floor50") else 0.0
-    assert [s["thrust_floor"] for s in m["stages"]] == [floor] * (len(SearchOptions().stages) - 1) + [0.0]
+    # (the last entry: the finalists' coarse polish at K = 20, unfloored like the last stage)
+    assert m["stages"][-1].get("coarse_polish") and m["stages"][-1]["harmonics"] == 20
+    floors = [s["thrust_floor"] for s in m["stages"]]
+    assert floors == [floor] * (len(SearchOptions().stages) - 1) + [0.0, 0.0]
     # Which tour wins is a lottery that rounding decides (SearchOptions.stages): over eleven
     # 1e-9 m moves of the start, J 0.00110-0.00141 (median 0.00122); the coverage laws alone
     # reached 0.0018.

@@ -1,0 +1,90 @@
+"""The finalists' coarse polish (``SearchOptions.polish_coarsen``): all ``K`` harmonics on a
+grid with the rates held over ``m`` samples, before the polish on the problem's grid.
+
+Why: on mixture.yaml the polish on the problem's grid (N = 1200) stops on the tolerance while
+J still falls by ~0.1% an iteration, and a few hundred more iterations cost ~20 s. The same
+descent with rates held over four samples (N = 300) costs a quarter of that per iteration and
+ends where the fine one would: a coarse plan is exactly a fine plan with piecewise-constant
+rates (but for the trapezoid rule of ``c_k``: its J moved by 0.03% on the fine grid), so the
+fine polish that follows needs few iterations.
+
+The coarse descent is the caller's (``new_context``, ``new_run``: :mod:`fishexp.planning.pto`'s
+``_Context`` and ``_Run``), as in :mod:`fishexp.planning.search`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any
+
+from fishexp import parallel
+from fishexp.planning import search
+from fishexp.planning.options import PtoOptions
+from fishexp.planning.problem import PlanProblem, objective_parts
+
+
+def polish_factor(problem: PlanProblem, requested: int, min_samples: int) -> int:
+    """The coarsening of the coarse polish: ``requested`` halved until it divides ``N`` and
+    leaves at least ``min_samples`` intervals (1: no coarse polish)."""
+    m, n = max(int(requested), 1), problem.n_intervals
+    while m > 1 and (n % m or n // m < min_samples):
+        m //= 2
+    return m
+
+
+def coarse_polished(
+    ctx: search.Context,
+    finalists: list[search.Finalist],
+    new_context: Callable[[PlanProblem, PtoOptions], search.Context],
+    new_run: Callable[[Any, Any, Any], search.Run],
+    on_event: search.SearchCallback | None = None,
+) -> tuple[list[search.Finalist], float]:
+    """``finalists`` after their coarse polish (on several cores when there are), each with
+    one more entry in its lineage (``coarse_polish: true``; its iterations count against
+    ``max_iterations``, leaving ``polish_fine_iterations`` to the fine polish), and the compile
+    time it took; ``finalists`` as they are when the option is off, the budget leaves no room or
+    the horizon is too short. A coarse descent that fails hands on its last good iterate.
+
+    ``on_event`` hears ``event: "coarse_polish"`` (``finalists``' names, ``harmonics``,
+    ``coarsen``) before and ``"coarse_polish_done"`` (the same, ``objectives`` on the problem's
+    grid, ``time_s``) after."""
+    problem, options = ctx.problem, ctx.options
+    sopts = search.search_options(options)
+    m = polish_factor(problem, sopts.polish_coarsen, sopts.min_samples)
+    budgets = [options.max_iterations - f.iterations - sopts.polish_fine_iterations for f in finalists]
+    if m == 1 or max(budgets) < 1:
+        return finalists, 0.0
+    sp = search.stage_problem(problem, problem.basis.K, m)
+    copts = dataclasses.replace(options, structured=sopts.structured,
+                                tolerance=options.tolerance * sopts.polish_tolerance)
+    t0 = time.perf_counter()
+    cctx = new_context(sp, copts)
+    names = [f.name for f in finalists]
+    event = {"finalists": names, "harmonics": sp.basis.K, "coarsen": m}
+    if on_event is not None:
+        on_event({"event": "coarse_polish", **event})
+
+    def polish(item: tuple[search.Finalist, int]) -> search.Finalist:
+        f, budget = item
+        if budget < 1:
+            return f
+        z, w = search.regrid(cctx, f.z, f.w, 1.0 / m)
+        run = new_run(cctx, z, w)
+        while run.done is None and len(run.history) <= budget:
+            run.iterate()
+        zf, wf = search.regrid(ctx, run.z, run.w, m)
+        Jf = objective_parts(problem, zf, wf).objective
+        stage = {"harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
+                 "iterations": len(run.history) - 1, "objective": float(run.objective),
+                 "objective_full": float(Jf), "candidates": len(finalists), "thrust_floor": 0.0,
+                 "error": None if run.error is None else str(run.error), "coarse_polish": True}
+        return search.Finalist(f.name, zf, wf, [*f.stages, stage])
+
+    done = parallel.map_ordered(polish, list(zip(finalists, budgets, strict=True)),
+                                parallel.workers(options.workers))
+    if on_event is not None:
+        on_event({"event": "coarse_polish_done", **event, "time_s": time.perf_counter() - t0,
+                  "objectives": [float(f.stages[-1]["objective_full"]) for f in done]})
+    return done, cctx.compile_time_s

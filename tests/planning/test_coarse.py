@@ -1,0 +1,87 @@
+"""The finalists' coarse polish (SearchOptions.polish_coarsen): all harmonics on a grid with held
+rates, before the polish on the problem's grid, recorded as a stage and counted in the budget."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import fishexp
+from fishexp import build
+from fishexp.planning import plan_metrics, search, solve
+from fishexp.planning.coarse import polish_factor
+from fishexp.planning.options import SearchOptions
+from fishexp.planning.problem import objective_parts
+from tests.helpers import EXPERIMENTS
+
+
+def physical(*overrides: str):
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", list(overrides))
+    return build.plan_problem(spec), build.plan_options(spec)
+
+
+@pytest.mark.parametrize(("horizon", "requested", "expected"), [
+    (600.0, 4, 4),    # mixture.yaml: N = 1200 -> 300 intervals of 2 s
+    (100.0, 4, 2),    # N = 200: four would leave 50 < min_samples = 60
+    (50.0, 4, 1),     # N = 100: even two leaves 50
+    (100.5, 4, 1),    # N = 201: no factor divides it
+    (600.0, 1, 1),    # off
+])
+def test_the_coarsening_divides_the_horizon_and_leaves_enough_samples(horizon, requested, expected) -> None:
+    p, _ = physical(f"plan.horizon={horizon}")
+    assert polish_factor(p, requested, SearchOptions().min_samples) == expected
+
+
+def test_the_options_are_checked() -> None:
+    for bad in ({"polish_coarsen": 0}, {"polish_tolerance": 0.0}, {"polish_fine_iterations": 0}):
+        with pytest.raises(ValueError, match="polish_"):
+            SearchOptions(**bad)
+
+
+def test_the_coarse_polish_is_a_stage_of_its_own_within_the_budget() -> None:
+    # N = 200 at K = 8: the stages take 40 of the 60 iterations, the coarse polish (rates held
+    # over two samples) at most 60 - 40 - 10, the fine polish the rest.
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
+    events: list[dict] = []
+    r = solve(p, opts, search_callback=events.append)
+    m = plan_metrics(p, r)
+    n = len(opts.search.stages)
+    after = ["coarse_polish", "coarse_polish_done", "polish", "polish_done"]
+    assert [e["event"] for e in events] == ["stage", "stage_done"] * n + after
+    coarse = m["stages"][-1]
+    assert len(m["stages"]) == n + 1 and coarse["coarse_polish"] is True
+    assert (coarse["harmonics"], coarse["coarsen"], coarse["dt"]) == (8, 2, 2 * p.dt)
+    assert 1 <= coarse["iterations"] <= 60 - sum(s["iterations"] for s in m["stages"][:-1]) - 10
+    assert events[2 * n]["coarsen"] == 2 and events[2 * n + 1]["finalists"] == m["search_finalists"]
+    # Every iteration counts: the stages', the coarse polish's and the fine polish's.
+    assert m["search_iterations"] == sum(s["iterations"] for s in m["stages"])
+    assert r.iterations + m["search_iterations"] <= 60
+    # The coarse plan is a fine plan with held rates: its J on the fine grid is its coarse J but
+    # for the trapezoid rule of c_k.
+    assert coarse["objective_full"] == pytest.approx(coarse["objective"], rel=0.02)
+    # The fine polish starts from it and ends no higher; the plan is in its boxes.
+    winner = next(c for c in m["search_candidates"] if c["guess"] == m["initial_guess"])
+    assert winner["objective_polished"] <= coarse["objective_full"] * (1 + 1e-12)
+    assert objective_parts(p, r.z, r.w).objective == pytest.approx(r.objective, rel=1e-12)
+    assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
+
+
+def test_without_the_coarse_polish_the_stages_are_the_searchs() -> None:
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
+    off = replace(opts, search=replace(opts.search, polish_coarsen=1))
+    events: list[dict] = []
+    m = plan_metrics(p, solve(p, off, search_callback=events.append))
+    assert not any(s.get("coarse_polish") for s in m["stages"])
+    assert len(m["stages"]) == len(opts.search.stages)
+    assert "coarse_polish" not in [e["event"] for e in events]
+
+
+def test_a_budget_without_room_skips_it() -> None:
+    # 30 iterations: the stages take 22, leaving fewer than polish_fine_iterations + 1.
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=30")
+    assert search.use_search(p, opts)
+    m = plan_metrics(p, solve(p, opts))
+    assert not any(s.get("coarse_polish") for s in m["stages"])
+    assert np.isfinite(m["objective"])
