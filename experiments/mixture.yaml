@@ -43,7 +43,7 @@ plan:
     vx: 0.04
     alpha0_deg: 0.0
     alpha_a_deg: 20.0
-  max_iterations: 100
+  max_iterations: 300                 # the coarse polish's (SearchOptions.polish_coarsen) too: 100 cut it short
   tolerance: 1.0e-6
 
 track:

@@ -108,8 +108,8 @@ def _search_echo(echo: Echo) -> Callable[[dict[str, Any]], None]:
             echo(f"  search stage {ev['stage']}/{ev['stages']}: best J {ev['best_objective']:.6g} "
                  f"({ev['best_guess']}) at {ev['time_s']:.3g} s")
         elif kind == "coarse_polish":
-            echo(f"  polishing {len(ev['finalists'])} finalist(s) at K = {ev['harmonics']}, rates held "
-                 f"{ev['coarsen']} samples")
+            echo(f"  coarse polish of {len(ev['finalists'])} finalist(s) at K = {ev['harmonics']}, "
+                 f"rates held {ev['coarsen']} samples")
         elif kind == "coarse_polish_done":
             best = min(ev["objectives"])
             echo(f"  coarse polish done in {ev['time_s']:.3g} s: best J {best:.6g}")

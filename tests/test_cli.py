@@ -399,9 +399,10 @@ def test_a_duration_too_long_to_hold_is_bad_input(experiments: Path, tmp_path: P
 
 def test_plan_reports_the_global_search_as_it_goes(experiments: Path, tmp_path: Path) -> None:
     # A long plan searches before its polish prints an iteration (~10 s on mixture.yaml): each
-    # stage and the finalists' polish get a line, before the winner's iterations; --quiet: none.
+    # stage, the finalists' coarse polish and their polish get a line, before the winner's
+    # iterations; --quiet: none.
     args = ["plan", str(experiments / "physical.yaml"), "--set", "plan.horizon=100",
-            "--set", "plan.harmonics=8", "--set", "plan.max_iterations=10"]
+            "--set", "plan.harmonics=8", "--set", "plan.max_iterations=60"]
     result = runner.invoke(app, [*args, "--out", str(tmp_path / "a")])
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
@@ -409,9 +410,12 @@ def test_plan_reports_the_global_search_as_it_goes(experiments: Path, tmp_path: 
     first = json.loads((tmp_path / "a" / "metrics.json").read_text())["plan"]["stages"][0]
     assert len(stages) == 6 and f"1/3: {first['candidates']} candidates at K = 4" in lines[stages[0]]
     assert "best J" in lines[stages[1]] and "best J" in lines[stages[-1]]
+    coarse = next(i for i, line in enumerate(lines) if "coarse polish of 2 finalist(s) at K = 8, rates "
+                  "held 2 samples" in line)
+    assert "coarse polish done in" in lines[coarse + 1] and "best J" in lines[coarse + 1]
     polish = next(i for i, line in enumerate(lines) if "polishing 2 finalists at K = 8" in line)
     kept = next(i for i, line in enumerate(lines) if "finalists polished in" in line)
     first_iteration = next(i for i, line in enumerate(lines) if "plan iter" in line)
-    assert stages[-1] < polish < kept < first_iteration
+    assert stages[-1] < coarse < polish < kept < first_iteration
     quiet = runner.invoke(app, [*args, "--quiet", "--out", str(tmp_path / "b")])
     assert quiet.exit_code == 0 and "search stage" not in quiet.output
