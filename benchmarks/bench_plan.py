@@ -40,17 +40,19 @@ METHODS: dict[str, tuple[str, str]] = {
 BURST_S = 5e-5
 
 
-def options_for(problem: Any, method: str, descent: str, max_iterations: int | None) -> Any:
+def options_for(problem: Any, method: str, descent: str, max_iterations: int | None,
+                budget: int | None = None) -> Any:
     """The options of one benchmarked method (``descent="newton1"``: pto/newton without
     multi-start, the best initial guess passed as ``initial_rates``; ``"newton-1core"``: the
-    default on one core)."""
+    default on one core); ``max_iterations`` a cap, else ``budget`` (the spec's), else the
+    default budget."""
     from fishexp.config import PlanSpec
     from fishexp.planning import DirectOptions, PtoOptions
     from fishexp.planning.dynamics import horizon
     from fishexp.planning.guesses import initial_guess
 
-    defaults = PlanSpec()  # the shipped specs keep the default budget and tolerance
-    its = defaults.max_iterations if max_iterations is None else int(max_iterations)
+    defaults = PlanSpec()  # the shipped specs keep the default tolerance
+    its = int(max_iterations if max_iterations is not None else budget or defaults.max_iterations)
     tol = defaults.tolerance
     if method == "direct":
         opts = DirectOptions(max_iterations=its, tolerance=tol, jit=True)
@@ -82,12 +84,13 @@ def _cpu_s() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
-def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | None = None) -> dict[str, Any]:
-    """One solve with a timestamp per callback record (``max_iterations`` None: the spec's
-    default budget)."""
+def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | None = None,
+                budget: int | None = None) -> dict[str, Any]:
+    """One solve with a timestamp per callback record (``max_iterations`` None: ``budget``, the
+    spec's, else the default budget)."""
     from fishexp.planning import PlanningError, solve
 
-    opts = options_for(problem, method, descent, max_iterations)
+    opts = options_for(problem, method, descent, max_iterations, budget)
     stamps: list[float] = []
     t_call, c_call = time.perf_counter(), _cpu_s()
     error = None
@@ -151,7 +154,10 @@ def bench_methods(
 ) -> dict[str, Any]:
     """Each method on one problem: a warm-up solve (its build time is the reported build), then
     ``reps`` timed solves; medians over them."""
+    from fishexp.config import load_spec
+
     problem = problem_for(spec_path, overrides)
+    budget = load_spec(spec_path, overrides or []).plan.max_iterations  # (mixture.yaml: 300)
     out: dict[str, Any] = {"problem": name, "spec": str(spec_path.relative_to(EXPERIMENTS.parent)),
                            "N": problem.n_intervals, "K": problem.basis.K, "dt": problem.dt,
                            "methods": {}}
@@ -167,11 +173,11 @@ def bench_methods(
         if method == "direct" and problem.n_intervals > 200:
             warm = _direct_build_only(problem, cap)  # a capped solve would double a long run
         else:
-            warm = timed_solve(problem, method, descent, 2 if problem.n_intervals > 200 else cap)
+            warm = timed_solve(problem, method, descent, 2 if problem.n_intervals > 200 else cap, budget)
         log(f"  plan {name:8s} {bench_name:11s} warm-up {time.perf_counter() - t0:6.2f} s")
         runs = []
         for i in range(n_rep):
-            r = timed_solve(problem, method, descent, cap)
+            r = timed_solve(problem, method, descent, cap, budget)
             log(f"  plan {name:8s} {bench_name:11s} rep {i + 1}/{n_rep}  {r['wall_s']:7.2f} s  "
                 f"it {r.get('iterations')}  J {r.get('objective', float('nan')):.5g}")
             runs.append(r)
@@ -337,6 +343,7 @@ def bench_reference(name: str, spec_path: Path, starts: int, wall_cap_s: float, 
     constant-turn initial guesses (:mod:`fishexp.planning.rollout`, ``search``), each capped at
     ``wall_cap_s``; with ``polish``, also IPOPT from the default planner's plan (for "the best
     any method finds")."""
+    from fishexp.config import load_spec
     from fishexp.planning import lifted, search, solve
     from fishexp.planning.dynamics import horizon
     from fishexp.planning.options import GuessOptions
@@ -359,7 +366,8 @@ def bench_reference(name: str, spec_path: Path, starts: int, wall_cap_s: float, 
         if rec.get("objective") == best.objective:
             out["best_guess"] = rec["guess"]
     if polish:
-        pto = solve(problem, options_for(problem, "pto", "newton", None))
+        pto = solve(problem, options_for(problem, "pto", "newton", None,
+                                         load_spec(spec_path).plan.max_iterations))
         c0 = time.process_time()
         r = lifted.solve_lifted(problem, opts, initial=(pto.z, pto.w))
         out["polish"] = {"from": "pto_newton", "pto_objective": pto.objective, "objective": r.objective,
