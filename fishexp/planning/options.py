@@ -231,6 +231,11 @@ class RiccatiOptions:
         0.0009210, 0.0009285 against 0.0009962, 0.0009345, 0.0010012 (two finalists and 40
         iterations: 0.0009323, 0.0009345, 0.0010012; 20 iterations: 0.000933, 0.000936,
         0.000932).
+    search_polish_coarsen
+        The search's ``SearchOptions.polish_coarsen`` under this metric: 1, off. With newton's
+        4 physical.yaml in 500 iterations gave J 0.0009411 in 7.1 s against 0.0009268 in 14.0 s
+        (``bench_draws.py --set plan.descent=riccati``): twice as fast, 1.5% worse, and the
+        paper's method is judged by its J against newton's.
     """
 
     metric: Literal["scaled", "paper"] = "scaled"
@@ -243,6 +248,7 @@ class RiccatiOptions:
     sigma_max: float = 1e6
     multi_start: tuple[tuple[int, int], ...] = ((40, 4), (40, 1))
     search_stages: Stages = ((4, 30, 4), (8, 30, 2), (12, 30, 2))
+    search_polish_coarsen: int = 1
 
 
 @dataclass(frozen=True)

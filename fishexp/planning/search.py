@@ -143,9 +143,11 @@ class SearchReport:
 
 
 def search_options(options: PtoOptions) -> SearchOptions:
-    """The search of a descent metric: ``riccati`` (scaled) with its own, longer stages."""
+    """The search of a descent metric: ``riccati`` (scaled) with its own, longer stages and
+    coarse polish."""
     if options.descent == "riccati":
-        return dataclasses.replace(options.search, stages=options.riccati.search_stages)
+        return dataclasses.replace(options.search, stages=options.riccati.search_stages,
+                                   polish_coarsen=options.riccati.search_polish_coarsen)
     return options.search
 
 

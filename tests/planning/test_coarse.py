@@ -85,3 +85,12 @@ def test_a_budget_without_room_skips_it() -> None:
     m = plan_metrics(p, solve(p, opts))
     assert not any(s.get("coarse_polish") for s in m["stages"])
     assert np.isfinite(m["objective"])
+
+
+def test_the_riccati_search_keeps_its_fine_polish() -> None:
+    # (RiccatiOptions.search_polish_coarsen: the coarse polish made riccati 1.5% worse)
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=80",
+                       "plan.descent=riccati")
+    assert search.use_search(p, opts)
+    m = plan_metrics(p, solve(p, opts))
+    assert m["stages"] and not any(s.get("coarse_polish") for s in m["stages"])
