@@ -161,7 +161,8 @@ class SearchOptions:
         intervals; 1: off) to ``polish_tolerance`` times ``plan.tolerance``, with what the
         stages left of ``max_iterations`` but ``polish_fine_iterations``. Measured side by side
         (``benchmarks/bench_draws.py``, coarsen 4, tolerance 0.1 against none): mixture.yaml at
-        its start J 0.0010669 against 0.0010994 in 11.1 s against 12.6 s (two draws each:
+        its start J 0.0010669 against 0.0010994 in 11.1 s against 12.6 s (``max_iterations``
+        100, which cut the coarse polish short; mixture.yaml's 300: 0.0010602; two draws each:
         geometric mean 0.0010917 against 0.0011100), physical.yaml 0.0007388 against 0.0007404
         in 3.7 s against 4.1 s; over the five start states of ``--five`` (``max_iterations``
         600) every mixture draw better by 1-5.5% (geometric mean 0.0013906 against 0.0014383) in
