@@ -19,6 +19,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from fishexp import parallel
 from fishexp.planning import search
 from fishexp.planning.options import PtoOptions
@@ -45,7 +47,9 @@ def coarse_polished(
     one more entry in its lineage (``coarse_polish: true``; its iterations count against
     ``max_iterations``, leaving ``polish_fine_iterations`` to the fine polish), and the compile
     time it took; ``finalists`` as they are when the option is off, the budget leaves no room or
-    the horizon is too short. A coarse descent that fails hands on its last good iterate.
+    the horizon is too short. A coarse descent that fails hands on its last good iterate; one
+    whose plan is worse on the problem's grid than the finalist was hands on the finalist
+    (``kept: false``; ``objective_full`` is then the finalist's).
 
     ``on_event`` hears ``event: "coarse_polish"`` (``finalists``' names, ``harmonics``,
     ``coarsen``) before and ``"coarse_polish_done"`` (the same, ``objectives`` on the problem's
@@ -75,12 +79,18 @@ def coarse_polished(
         while run.done is None and len(run.history) <= budget:
             run.iterate()
         zf, wf = search.regrid(ctx, run.z, run.w, m)
-        Jf = objective_parts(problem, zf, wf).objective
+        Jf = float(objective_parts(problem, zf, wf).objective)
+        J0 = float(objective_parts(problem, f.z, f.w).objective)
+        # Never a worse start for the fine polish than the finalist itself (the rates averaged
+        # onto the coarse grid lose some J that a short or failed descent may not win back).
+        kept = bool(np.isfinite(Jf) and (Jf <= J0 or not np.isfinite(J0)))
         stage = {"harmonics": sp.basis.K, "coarsen": m, "dt": sp.dt,
                  "iterations": len(run.history) - 1, "objective": float(run.objective),
-                 "objective_full": float(Jf), "candidates": len(finalists), "thrust_floor": 0.0,
-                 "error": None if run.error is None else str(run.error), "coarse_polish": True}
-        return search.Finalist(f.name, zf, wf, [*f.stages, stage])
+                 "objective_full": Jf if kept else J0, "candidates": len(finalists),
+                 "thrust_floor": 0.0, "error": None if run.error is None else str(run.error),
+                 "coarse_polish": True, "kept": kept}
+        return search.Finalist(f.name, zf, wf, [*f.stages, stage]) if kept else \
+            search.Finalist(f.name, f.z, f.w, [*f.stages, stage])
 
     done = parallel.map_ordered(polish, list(zip(finalists, budgets, strict=True)),
                                 parallel.workers(options.workers))

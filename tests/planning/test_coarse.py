@@ -51,7 +51,7 @@ def test_the_coarse_polish_is_a_stage_of_its_own_within_the_budget() -> None:
     after = ["coarse_polish", "coarse_polish_done", "polish", "polish_done"]
     assert [e["event"] for e in events] == ["stage", "stage_done"] * n + after
     coarse = m["stages"][-1]
-    assert len(m["stages"]) == n + 1 and coarse["coarse_polish"] is True
+    assert len(m["stages"]) == n + 1 and coarse["coarse_polish"] is True and coarse["kept"] is True
     assert (coarse["harmonics"], coarse["coarsen"], coarse["dt"]) == (8, 2, 2 * p.dt)
     assert 1 <= coarse["iterations"] <= 60 - sum(s["iterations"] for s in m["stages"][:-1]) - 10
     assert events[2 * n]["coarsen"] == 2 and events[2 * n + 1]["finalists"] == m["search_finalists"]
@@ -94,3 +94,37 @@ def test_the_riccati_search_keeps_its_fine_polish() -> None:
     assert search.use_search(p, opts)
     m = plan_metrics(p, solve(p, opts))
     assert m["stages"] and not any(s.get("coarse_polish") for s in m["stages"])
+
+
+class _Straight:
+    """A stand-in coarse descent that ends on a poor plan: rates zero (the fish swims straight
+    out of its PDF), one iteration."""
+
+    def __init__(self, ctx, z, w) -> None:
+        self.w = np.zeros_like(w)
+        self.z = ctx.hz.rollout(ctx.problem.z0, self.w)
+        self.objective = objective_parts(ctx.problem, self.z, self.w).objective
+        self.history: list[dict] = [{}]
+        self.done: str | None = None
+        self.error = None
+
+    def iterate(self) -> None:
+        self.history.append({})
+        self.done = "stopped"
+
+
+def test_a_coarse_plan_worse_than_its_finalist_is_not_kept() -> None:
+    from fishexp.planning.coarse import coarse_polished
+    from fishexp.planning.pto import _Context
+    from fishexp.planning.rollout import pdf_guesses
+
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
+    ctx = _Context(p, opts)
+    g = min(pdf_guesses(p, opts.search.guesses, True), key=lambda g: objective_parts(p, g.z, g.w).objective)
+    before = search.Finalist(g.name, g.z, g.w, [])
+    (after,), _ = coarse_polished(ctx, [before], _Context, _Straight)
+    stage = after.stages[-1]
+    assert stage["coarse_polish"] and stage["kept"] is False and stage["iterations"] == 1
+    # The finalist goes on as it was, its own J recorded; the iteration spent still counts.
+    np.testing.assert_array_equal(after.w, g.w)
+    assert stage["objective_full"] == objective_parts(p, g.z, g.w).objective and after.iterations == 1
