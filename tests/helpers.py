@@ -35,6 +35,14 @@ REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = REPO / "experiments"
 
 
+def plan_setup(spec_file: str, *overrides: str) -> tuple[Any, Any]:
+    """The planning problem and options of ``experiments/<spec_file>`` with ``--set`` overrides."""
+    from fishexp.config import load_spec
+
+    spec = load_spec(EXPERIMENTS / spec_file, list(overrides))
+    return build.plan_problem(spec), build.plan_options(spec)
+
+
 def spec_of(**sections: Any) -> ExperimentSpec:
     """A validated spec: the defaults with some sections given, e.g. ``model={"preset": ...}``."""
     return ExperimentSpec.model_validate(sections)

@@ -12,11 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import fishexp
-from fishexp import build, parallel
+from fishexp import parallel
 from fishexp.planning import solve
 from fishexp.planning.problem import PlanningError
-from tests.helpers import EXPERIMENTS
+from tests.helpers import plan_setup
 
 
 def no_children_left() -> bool:
@@ -140,8 +139,7 @@ def test_no_workers_of_our_own_inside_a_sweeps_worker_process() -> None:
 
 
 def problem(name: str, *overrides: str):
-    spec = fishexp.load_spec(EXPERIMENTS / name, list(overrides))
-    return build.plan_problem(spec), build.plan_options(spec)
+    return plan_setup(name, *overrides)
 
 
 @pytest.mark.parametrize("name, overrides", [

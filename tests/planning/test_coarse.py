@@ -8,18 +8,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import fishexp
-from fishexp import build
 from fishexp.planning import plan_metrics, search, solve
 from fishexp.planning.coarse import polish_factor
 from fishexp.planning.options import SearchOptions
 from fishexp.planning.problem import objective_parts
-from tests.helpers import EXPERIMENTS
+from tests.helpers import plan_setup
 
 
 def physical(*overrides: str):
-    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", list(overrides))
-    return build.plan_problem(spec), build.plan_options(spec)
+    return plan_setup("physical.yaml", *overrides)
 
 
 @pytest.mark.parametrize(("horizon", "requested", "expected"), [

@@ -9,18 +9,16 @@ import numpy as np
 import pytest
 
 import fishexp
-from fishexp import build
 from fishexp.planning import plan_metrics, search, solve
 from fishexp.planning.dynamics import horizon
 from fishexp.planning.options import GuessOptions, SearchOptions
 from fishexp.planning.problem import objective_parts
 from fishexp.planning.rollout import pdf_guesses
-from tests.helpers import EXPERIMENTS
+from tests.helpers import EXPERIMENTS, plan_setup
 
 
 def physical(*overrides: str):
-    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", list(overrides))
-    return build.plan_problem(spec), build.plan_options(spec)
+    return plan_setup("physical.yaml", *overrides)
 
 
 def test_guesses_are_feasible_and_swim_the_pdf() -> None:
@@ -280,8 +278,7 @@ def test_smc_cut_offs_at_or_above_k_are_one_guess() -> None:
 
 
 def mixture(*overrides: str):
-    spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml", list(overrides))
-    return build.plan_problem(spec), build.plan_options(spec)
+    return plan_setup("mixture.yaml", *overrides)
 
 
 def test_the_peaks_of_a_mixture_are_its_components_highest_first() -> None:
