@@ -85,7 +85,7 @@ def draws(spec_path: Path, reps: int, five: bool, overrides: list[str]) -> list[
 def winner_ranks(info: dict[str, Any]) -> list[int]:
     """The winning guess's rank after each search stage (0: best; which cut would have lost it)."""
     winner = info.get("initial_guess")
-    record = next((c for c in info.get("search_candidates", []) if c["guess"] == winner), {})
+    record: dict[str, Any] = next((c for c in info.get("search_candidates", []) if c["guess"] == winner), {})
     return [record[k] for k in sorted((k for k in record if k.startswith("rank_stage")),
                                       key=lambda k: int(k.removeprefix("rank_stage")))]
 

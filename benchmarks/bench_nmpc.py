@@ -72,7 +72,7 @@ def figure_eight(t_end: float, dt: float = 0.25) -> Any:
     psi = np.unwrap(np.arctan2(dY, dX))
     speed = np.hypot(dX, dY)
     omega0 = float((dX[0] * ddY[0] - dY[0] * ddX[0]) / speed[0] ** 2)
-    return Reference(t=t, X=X, Y=Y, psi=psi, p0=tuple(math.radians(v) for v in P0_DEG),
+    return Reference(t=t, X=X, Y=Y, psi=psi, p0=(math.radians(P0_DEG[0]), math.radians(P0_DEG[1])),
                      vx0=float(speed[0]), vy0=0.0, omega0=omega0)
 
 
@@ -182,11 +182,11 @@ def _summarise(runs: list[Any], problem: Any, walls: list[float]) -> dict[str, A
 
 
 def bench_fishexp(duration: float, warmup: float, reps: int, cache_dir: Path | None,
-                  configs: tuple[tuple[str, str, bool], ...] = CONFIGS, log: Any = print) -> dict[str, Any]:
+                  configs: tuple[tuple[Any, ...], ...] = CONFIGS, log: Any = print) -> dict[str, Any]:
     from fishexp.tracking import TrackingError
 
     own_cache = cache_dir is None
-    cache = Path(tempfile.mkdtemp(prefix="fishexp-bench-jit-")) if own_cache else Path(cache_dir)
+    cache = Path(tempfile.mkdtemp(prefix="fishexp-bench-jit-")) if cache_dir is None else cache_dir
     base = base_problem(duration, cache)
     ref = figure_eight(duration + base.problem.horizon_steps * base.problem.sample_time + 10.0)
     timed = _timed_controller_class()

@@ -92,7 +92,7 @@ def subprocess_runs(reps: int, work: Path, log: Any = print) -> dict[str, Any]:
 
 def _phases(work: Path) -> dict[str, Any]:
     """One cold ``fishexp run``, phase by phase (runs in a fresh child process)."""
-    t = {}
+    t: dict[str, float | None] = {}
     t0 = _T_MODULE if __name__ == "__main__" else time.perf_counter()
     from fishexp import build, pipeline, report
     from fishexp.config import load_spec
@@ -113,7 +113,7 @@ def _phases(work: Path) -> dict[str, Any]:
         track = pipeline.track_result(spec, plan)
         track.write(run)
         track_m = track.metrics
-        t["track_s"] = time.perf_counter() - t1
+        track_s = t["track_s"] = time.perf_counter() - t1
         # The writing phase, split: the PNG figures (as before report.html and the animation
         # existed), then the animation, then report.html (measured side by side in one run).
         t1 = time.perf_counter()
@@ -134,9 +134,9 @@ def _phases(work: Path) -> dict[str, Any]:
     t["track_build_s"] = track_m.get("build_time_s")
     t["track_step_median_s"] = track_m.get("solve_time_median_s")
     t["simulated_s"] = float(scenario.duration)
-    loop_s = t["track_s"] - (t["track_build_s"] or 0.0)  # closed loop + CSVs, without the build
+    loop_s = track_s - (t["track_build_s"] or 0.0)  # closed loop + CSVs, without the build
     t["real_time_factor"] = scenario.duration / loop_s if loop_s > 0 else None
-    t["real_time_factor_incl_build"] = scenario.duration / t["track_s"] if t["track_s"] > 0 else None
+    t["real_time_factor_incl_build"] = scenario.duration / track_s if track_s > 0 else None
     return t
 
 

@@ -19,9 +19,12 @@ import itertools
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from common import EXPERIMENTS, loglog_slope, median, stats
+
+if TYPE_CHECKING:
+    from fishexp.planning import PlanSolution
 
 METHODS: dict[str, tuple[str, str]] = {
     # benchmark name -> (fishexp method, descent metric)
@@ -94,6 +97,7 @@ def timed_solve(problem: Any, method: str, descent: str, max_iterations: int | N
     stamps: list[float] = []
     t_call, c_call = time.perf_counter(), _cpu_s()
     error = None
+    r: PlanSolution | None
     try:
         r = solve(problem, opts, lambda rec: stamps.append(time.perf_counter()))
     except PlanningError as exc:  # record the failure, keep benchmarking

@@ -16,9 +16,12 @@ from __future__ import annotations
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from common import EXPERIMENTS
+
+if TYPE_CHECKING:
+    from fishexp.sweep.runner import Engine
 
 
 def _sweep_file(tmp: Path, n_cases: int, tag: str) -> Path:
@@ -29,7 +32,7 @@ def _sweep_file(tmp: Path, n_cases: int, tag: str) -> Path:
     return path
 
 
-def _run(engine: str, sweep: Any, target: Path, scheduler: str | None) -> float:
+def _run(engine: Engine, sweep: Any, target: Path, scheduler: str | None) -> float:
     from fishexp.sweep import run_sweep
 
     t0 = time.perf_counter()

@@ -31,7 +31,7 @@ def pin_threads() -> None:
         os.environ.setdefault(k, v)
 
 
-def stats(values: Iterable[float]) -> dict[str, float | None]:
+def stats(values: Iterable[float | None]) -> dict[str, float | None]:
     """median / p95 / max / min / mean of a sample (``None`` when empty)."""
     a = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if a.size == 0:
@@ -42,11 +42,11 @@ def stats(values: Iterable[float]) -> dict[str, float | None]:
     }
 
 
-def median(values: Iterable[float]) -> float | None:
+def median(values: Iterable[float | None]) -> float | None:
     return stats(values)["median"]
 
 
-def loglog_slope(x: Iterable[float], y: Iterable[float]) -> float | None:
+def loglog_slope(x: Iterable[float | None], y: Iterable[float | None]) -> float | None:
     """Least-squares slope of ``log y`` against ``log x`` (``None`` with < 2 finite points)."""
     pts = [(a, b) for a, b in zip(x, y, strict=True) if a and b and a > 0 and b > 0]
     if len(pts) < 2:
