@@ -43,6 +43,16 @@ def plan_setup(spec_file: str, *overrides: str) -> tuple[Any, Any]:
     return build.plan_problem(spec), build.plan_options(spec)
 
 
+def searched_plan(problem: Any, options: Any) -> tuple[Any, dict[str, Any], list[dict[str, Any]]]:
+    """``solve(problem, options)`` with the global search's progress records kept: the
+    solution, its metrics (:func:`fishexp.planning.plan_metrics`) and the records in order."""
+    from fishexp.planning import plan_metrics, solve
+
+    events: list[dict[str, Any]] = []
+    r = solve(problem, options, search_callback=events.append)
+    return r, plan_metrics(problem, r), events
+
+
 def spec_of(**sections: Any) -> ExperimentSpec:
     """A validated spec: the defaults with some sections given, e.g. ``model={"preset": ...}``."""
     return ExperimentSpec.model_validate(sections)

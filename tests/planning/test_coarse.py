@@ -12,7 +12,7 @@ from fishexp.planning import plan_metrics, search, solve
 from fishexp.planning.coarse import polish_factor
 from fishexp.planning.options import SearchOptions
 from fishexp.planning.problem import objective_parts
-from tests.helpers import plan_setup
+from tests.helpers import plan_setup, searched_plan
 
 
 def physical(*overrides: str):
@@ -41,9 +41,7 @@ def test_the_coarse_polish_is_a_stage_of_its_own_within_the_budget() -> None:
     # N = 200 at K = 8: the stages take 40 of the 60 iterations, the coarse polish (rates held
     # over two samples) at most 60 - 40 - 10, the fine polish the rest.
     p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
-    events: list[dict] = []
-    r = solve(p, opts, search_callback=events.append)
-    m = plan_metrics(p, r)
+    r, m, events = searched_plan(p, opts)
     n = len(opts.search.stages)
     after = ["coarse_polish", "coarse_polish_done", "polish", "polish_done"]
     assert [e["event"] for e in events] == ["stage", "stage_done"] * n + after
@@ -68,8 +66,7 @@ def test_the_coarse_polish_is_a_stage_of_its_own_within_the_budget() -> None:
 def test_without_the_coarse_polish_the_stages_are_the_searchs() -> None:
     p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
     off = replace(opts, search=replace(opts.search, polish_coarsen=1))
-    events: list[dict] = []
-    m = plan_metrics(p, solve(p, off, search_callback=events.append))
+    _, m, events = searched_plan(p, off)
     assert not any(s.get("coarse_polish") for s in m["stages"])
     assert len(m["stages"]) == len(opts.search.stages)
     assert "coarse_polish" not in [e["event"] for e in events]

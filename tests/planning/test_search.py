@@ -14,7 +14,7 @@ from fishexp.planning.dynamics import horizon
 from fishexp.planning.options import GuessOptions, SearchOptions
 from fishexp.planning.problem import objective_parts
 from fishexp.planning.rollout import pdf_guesses
-from tests.helpers import EXPERIMENTS, plan_setup
+from tests.helpers import EXPERIMENTS, plan_setup, searched_plan
 
 
 def physical(*overrides: str):
@@ -106,9 +106,7 @@ def test_the_search_reports_each_stage_and_the_finalists_as_it_goes() -> None:
     # A mixture plan searches for ~10 s before the polish's first iteration: a caller (the CLI)
     # hears of each stage as it starts and ends, and of the finalists' polish.
     p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=30")
-    events: list[dict] = []
-    r = solve(p, opts, search_callback=events.append)
-    m = plan_metrics(p, r)
+    r, m, events = searched_plan(p, opts)
     n = len(opts.search.stages)
     kinds = [e["event"] for e in events]
     assert kinds == ["stage", "stage_done"] * n + ["polish", "polish_done"]
