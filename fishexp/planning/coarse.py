@@ -62,7 +62,8 @@ def coarse_polished(
         return finalists, 0.0
     sp = search.stage_problem(problem, problem.basis.K, m)
     copts = dataclasses.replace(options, structured=sopts.structured,
-                                tolerance=options.tolerance * sopts.polish_tolerance)
+                                tolerance=options.tolerance * sopts.polish_tolerance,
+                                extrapolate_every=sopts.polish_extrapolate_every)
     t0 = time.perf_counter()
     cctx = new_context(sp, copts)
     names = [f.name for f in finalists]

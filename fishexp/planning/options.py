@@ -168,6 +168,14 @@ class SearchOptions:
         600) every mixture draw better by 1-5.5% (geometric mean 0.0013906 against 0.0014383) in
         0.95x the time. A tolerance of 0.01 in a budget of 300: mixture geometric mean 0.0013797
         in 1.1x the time. The fine polish then needs 1-7 iterations.
+    polish_extrapolate_every
+        The coarse polish's ``PtoOptions.extrapolate_every``: a pattern move along the last
+        iterations' displacement every this many (:mod:`fishexp.planning.extrapolation`; 0:
+        off). Side by side (``bench_draws.py --five --reps 2``, 5 against off): mixture.yaml
+        geometric mean J 0.0014127 against 0.0014205, nine draws of ten better (0.09-2.2%; at
+        its start 0.0010364 against 0.0010602), one worse by 1.0%, time within the noise;
+        physical.yaml 0.0046251 against 0.0046261 (five better, five worse, all within 1%).
+        Every 3: mixture 0.0014133 (seven better, two worse).
     """
 
     min_n: int = 200
@@ -184,12 +192,16 @@ class SearchOptions:
     thrust_floor: float = 0.5
     floored: tuple[str, ...] = ("tour-",)
     polish_coarsen: int = 4
+    polish_extrapolate_every: int = 5
     polish_tolerance: float = 0.1
     polish_fine_iterations: int = 10
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.thrust_floor < 1.0:  # 1: a box of zero width (the barrier divides by it)
             raise ValueError(f"thrust_floor must be in [0, 1), got {self.thrust_floor}")
+        if self.polish_extrapolate_every < 0:
+            raise ValueError(f"polish_extrapolate_every must be at least 0, "
+                             f"got {self.polish_extrapolate_every}")
         if self.polish_coarsen < 1 or not self.polish_tolerance > 0 or self.polish_fine_iterations < 1:
             raise ValueError(f"polish_coarsen and polish_fine_iterations must be at least 1 and "
                              f"polish_tolerance positive, got {self.polish_coarsen}, "
@@ -348,6 +360,10 @@ class PtoOptions:
     lm_min: float = 1e-12
     lm_max: float = 1e12
     lm_retries: int = 4
+    #: Every this many iterations a pattern move along their displacement, at most
+    #: ``extrapolate_tries`` projections (:mod:`fishexp.planning.extrapolation`); 0: off.
+    extrapolate_every: int = 0
+    extrapolate_tries: int = 6
     #: Long horizons: the O(N) Newton direction, the global search, the first-order metric.
     structured: StructuredOptions = StructuredOptions()
     search: SearchOptions = SearchOptions()
@@ -358,6 +374,9 @@ class PtoOptions:
             raise ValueError(f"unknown descent metric {self.descent!r}")
         if self.condensing not in ("auto", "rows", "hessian", "sweep"):
             raise ValueError(f"unknown condensing {self.condensing!r}")
+        if self.extrapolate_every < 0 or self.extrapolate_tries < 1:
+            raise ValueError(f"extrapolate_every must be at least 0 and extrapolate_tries at least 1, "
+                             f"got {self.extrapolate_every}, {self.extrapolate_tries}")
         if self.initial_rates is not None:
             object.__setattr__(self, "initial_rates", np.asarray(self.initial_rates, float))
 

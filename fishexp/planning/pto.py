@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts, parallel
-from fishexp.planning import coarse, firstorder, guesses, search, structured
+from fishexp.planning import coarse, extrapolation, firstorder, guesses, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction
@@ -119,6 +119,8 @@ class _Run:
         self.converged = False
         self.error: PlanningError | None = None
         self.retries = 0  # consecutive line-search failures (newton: LM raised each time)
+        self.anchor = (z, w, 1)  # the plan and history length of the last pattern move
+        self.gains: np.ndarray | None = None  # the last iteration's LQR gains
 
     @property
     def objective(self) -> float:
@@ -177,6 +179,10 @@ class _Run:
             # naming the stage), not printed as numpy warnings.
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 self._iterate()
+                if extrapolation.move_run(self):  # Hook (extrapolation.py): a pattern move
+                    h = self.history[-1]  # (not an iteration: the last record takes its values)
+                    self.history[-1] = _record(int(h["iteration"]), self.parts, h["step"],
+                                               h["dir_derivative"])
         except PlanningError as e:
             self.error = e
             self._finish(False, str(e))
@@ -223,7 +229,7 @@ class _Run:
         newton, scaled = ctx.newton, ctx.scaled
         d = derivatives(problem, z, w, hessian=newton or scaled)
         check_finite("pto linearisation", A, B, d.gz, d.gw)
-        K = lqr_gains(A, B, ctx.Qp, ctx.Rp, opts.jit)
+        K = self.gains = lqr_gains(A, B, ctx.Qp, ctx.Rp, opts.jit)
         if newton:
             dz, dw, pred = self._newton(A, B, K, d)
         elif scaled:  # Hook (firstorder.py): the Riccati metric scaled to the problem

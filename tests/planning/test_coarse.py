@@ -4,11 +4,12 @@ rates, before the polish on the problem's grid, recorded as a stage and counted 
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
 
-from fishexp.planning import plan_metrics, search, solve
+from fishexp.planning import extrapolation, plan_metrics, search, solve
 from fishexp.planning.coarse import polish_factor
 from fishexp.planning.options import SearchOptions
 from fishexp.planning.problem import objective_parts
@@ -32,7 +33,8 @@ def test_the_coarsening_divides_the_horizon_and_leaves_enough_samples(horizon, r
 
 
 def test_the_options_are_checked() -> None:
-    for bad in ({"polish_coarsen": 0}, {"polish_tolerance": 0.0}, {"polish_fine_iterations": 0}):
+    for bad in ({"polish_coarsen": 0}, {"polish_tolerance": 0.0}, {"polish_fine_iterations": 0},
+                {"polish_extrapolate_every": -1}):
         with pytest.raises(ValueError, match="polish_"):
             SearchOptions(**bad)
 
@@ -70,6 +72,29 @@ def test_without_the_coarse_polish_the_stages_are_the_searchs() -> None:
     assert not any(s.get("coarse_polish") for s in m["stages"])
     assert len(m["stages"]) == len(opts.search.stages)
     assert "coarse_polish" not in [e["event"] for e in events]
+
+
+@pytest.mark.parametrize("every", [5, 0])
+def test_the_coarse_polish_alone_makes_pattern_moves(every: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    grids: list[float] = []
+    real = extrapolation.pattern_move
+
+    def spy(ctx: Any, *rest: Any) -> Any:
+        grids.append(ctx.problem.dt)
+        return real(ctx, *rest)
+
+    monkeypatch.setattr(extrapolation, "pattern_move", spy)  # (one worker: the calls are seen here)
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
+    opts = replace(opts, workers=1, search=replace(opts.search, polish_extrapolate_every=every))
+    _, m, _ = searched_plan(p, opts)
+    coarse = m["stages"][-1]
+    assert coarse["coarse_polish"] is True
+    if every:
+        # Only on the coarse grid, and at most one per `every` iterations of each finalist.
+        assert grids and set(grids) == {coarse["dt"]}
+        assert len(grids) <= len(m["search_finalists"]) * (opts.max_iterations // every)
+    else:
+        assert grids == []
 
 
 def test_a_budget_without_room_skips_it() -> None:
