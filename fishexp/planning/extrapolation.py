@@ -4,10 +4,10 @@ Why: on long horizons the polish at all ``K`` harmonics crawls. On mixture.yaml'
 grid, from the default plan, most iterations are full Newton steps that each lower J by ~0.04%,
 and consecutive steps point the same way. So every ``m`` iterations the descent also tries the
 displacement of those ``m`` iterations once more, doubled while J keeps falling: a pattern move.
-The move is projected like any trial plan (the LQR feedback of the last linearisation, inputs
-and rates saturated), so the iterate stays a trajectory of the dynamics inside its boxes, and it
-is kept only when it lowers J. It is not an iteration: the history keeps its length, and its
-last record takes the moved plan's values.
+The move is projected like the descent's trial plans (the LQR feedback of the last
+linearisation; with newton, inputs and rates saturated), so the iterate stays a trajectory of the
+dynamics inside its boxes, and it is kept only when it lowers J. It is not an iteration: the
+history keeps its length, and its last record takes the moved plan's values.
 """
 
 from __future__ import annotations
