@@ -17,19 +17,18 @@ from typing import Protocol
 import numpy as np
 
 from fishexp.planning.options import PtoOptions
-from fishexp.planning.problem import ObjectiveParts, PlanProblem, objective_parts
+from fishexp.planning.problem import ObjectiveParts
 
 
 class Projector(Protocol):
     """What a pattern move needs of PTO's context."""
 
     @property
-    def problem(self) -> PlanProblem: ...
-
-    @property
     def options(self) -> PtoOptions: ...
 
-    def project(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def trial(
+        self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, ObjectiveParts] | None: ...
 
 
 class Moving(Protocol):
@@ -73,11 +72,8 @@ def pattern_move(
     best: tuple[np.ndarray, np.ndarray, ObjectiveParts] | None = None
     beta = 1.0
     for _ in range(tries):
-        zt, wt = ctx.project(z + beta * dz, w + beta * dw, K)
-        if not (np.all(np.isfinite(zt)) and np.all(np.isfinite(wt))):
+        t = ctx.trial(z + beta * dz, w + beta * dw, K)
+        if t is None or not t[2].objective < (parts if best is None else best[2]).objective:
             break
-        pt = objective_parts(ctx.problem, zt, wt)
-        if not (np.isfinite(pt.objective) and pt.objective < (parts if best is None else best[2]).objective):
-            break
-        best, beta = (zt, wt, pt), 2.0 * beta
+        best, beta = t, 2.0 * beta
     return best

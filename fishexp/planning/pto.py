@@ -56,6 +56,7 @@ from fishexp.planning.qp import constrained_direction, pd_solve
 from fishexp.planning.solution import PlanSolution
 
 Callback = Callable[[dict[str, float]], None]
+Trial = tuple[np.ndarray, np.ndarray, ObjectiveParts]  # a trial plan (z, w) and its J's terms
 
 
 def _record(it: int, parts: ObjectiveParts, step: float, dder: float) -> dict[str, float]:
@@ -103,6 +104,15 @@ class _Context:
         # The paper's metric ignores the bounds, so its steps cross them by a lot and a
         # saturated projection would no longer follow the direction: barrier only there.
         return self.hz.project(self.problem.z0, alpha, mu, K, self.limits if self.saturates else None)
+
+    def trial(self, alpha: np.ndarray, mu: np.ndarray, K: np.ndarray) -> Trial | None:
+        """The projected plan of ``(alpha, mu)`` and its objective terms; ``None`` when it is not
+        finite (a diverged trial step: the line search and the pattern moves reject it)."""
+        z, w = self.project(alpha, mu, K)
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(w))):
+            return None
+        parts = objective_parts(self.problem, z, w)
+        return (z, w, parts) if np.isfinite(parts.objective) else None
 
 
 class _Run:
@@ -190,32 +200,24 @@ class _Run:
 
     def _line_search(
         self, dz: np.ndarray, dw: np.ndarray, dder: float, K: np.ndarray
-    ) -> tuple[float, tuple[np.ndarray, np.ndarray, ObjectiveParts] | None]:
+    ) -> tuple[float, Trial | None]:
         """Armijo backtracking, then (newton, full step accepted) an expanding search: along
         directions of negative or small curvature the PD model under-steps."""
-        ctx, problem, opts = self.ctx, self.ctx.problem, self.ctx.options
+        ctx, opts = self.ctx, self.ctx.options
         z, w, parts = self.z, self.w, self.parts
         gamma, accepted = 1.0, None
         for _ in range(opts.max_backtracks):
-            zt, wt = ctx.project(z + gamma * dz, w + gamma * dw, K)
-            if np.all(np.isfinite(zt)) and np.all(np.isfinite(wt)):
-                pt = objective_parts(problem, zt, wt)
-                if np.isfinite(pt.objective) and (
-                    pt.objective <= parts.objective + opts.armijo_slope * gamma * dder
-                ):
-                    accepted = (zt, wt, pt)
-                    break
+            t = ctx.trial(z + gamma * dz, w + gamma * dw, K)
+            if t is not None and t[2].objective <= parts.objective + opts.armijo_slope * gamma * dder:
+                accepted = t
+                break
             gamma *= opts.armijo_shrink
         if accepted is not None and gamma >= 0.999 and (ctx.newton or ctx.scaled):
             for _ in range(opts.expand):
-                g2 = 2.0 * gamma
-                zt, wt = ctx.project(z + g2 * dz, w + g2 * dw, K)
-                if not (np.all(np.isfinite(zt)) and np.all(np.isfinite(wt))):
+                t = ctx.trial(z + 2.0 * gamma * dz, w + 2.0 * gamma * dw, K)
+                if t is None or not t[2].objective < accepted[2].objective:
                     break
-                pt = objective_parts(problem, zt, wt)
-                if not (np.isfinite(pt.objective) and pt.objective < accepted[2].objective):
-                    break
-                gamma, accepted = g2, (zt, wt, pt)
+                gamma, accepted = 2.0 * gamma, t
         return gamma, accepted
 
     def _iterate(self) -> None:
