@@ -105,9 +105,10 @@ class SearchOptions:
         Search from this many intervals on (shorter horizons keep the plain multi-start).
     stages
         ``(harmonics, iterations, survivors)`` per continuation stage, coarse to fine
-        (harmonics capped at the problem's ``K``); the last stage's survivors, the finalists,
-        are each polished at ``K`` (on several cores when there are) and the lowest polished
-        plan is kept. The stages' iterations count against ``max_iterations`` (at most
+        (harmonics capped at the problem's ``K``); the last stage's survivors, the finalists
+        (four since the coarse polish halves them, ``polish_halving``; two before), are
+        polished at ``K`` (on several cores when there are) and the lowest polished plan is
+        kept. The stages' iterations count against ``max_iterations`` (at most
         ``budget_share`` of it). Which plan wins is a lottery that rounding decides: the
         start state of mixture.yaml moved by 1e-9 m, or another CPU's BLAS kernels, change the
         descents' line-search decisions and with them the survivors (the shipped plan was J
@@ -176,10 +177,25 @@ class SearchOptions:
         its start 0.0010364 against 0.0010602), one worse by 1.0%, time within the noise;
         physical.yaml 0.0046251 against 0.0046261 (five better, five worse, all within 1%).
         Every 3: mixture 0.0014133 (seven better, two worse).
+    polish_halving
+        Successive halving in the coarse polish: ``(iterations, survivors)`` rounds; after each
+        round's coarse iterations only the lowest ``survivors`` finalists (by the coarse
+        objective) go on, and the last round's survivors descend to the end and are polished on
+        the problem's grid. The same number of survivors without the coarse polish (riccati,
+        or no room in the budget): the first by the last stage's ranking. Why: that ranking is a
+        poor guide to where a finalist's polish ends, the coarse descent's first iterations a
+        good one. Four finalists each polished to the end, over 13 mixture.yaml draws: the best
+        was third or fourth after the stages in 5 (the old two finalists missed it by 1.8-33%),
+        first or second after 10 coarse iterations in 12 (fourth in one). Four finalists and
+        ``((10, 2),)`` against two and none, side by side (``bench_draws.py``): mixture.yaml at
+        its start (three 1e-9 rad turns) geometric mean J 0.0010622 against 0.0012082 in 13.0 s
+        against 10.6 s; over ``--five --reps 2`` 0.0013913 against 0.0013975 (one draw better,
+        nine the same) in 13.8 s against 12.7 s; physical.yaml (three turns) 0.0007586 against
+        0.0007664 in 4.5 s against 3.3 s. Halving after 20 iterations: the same plans, slower.
     """
 
     min_n: int = 200
-    stages: Stages = ((4, 16, 12), (8, 16, 6), (12, 8, 2))
+    stages: Stages = ((4, 16, 12), (8, 16, 6), (12, 8, 4))
     constant_turns: int = 2
     guesses: GuessOptions = GuessOptions()
     rank_by: Literal["full", "stage"] = "full"
@@ -195,6 +211,7 @@ class SearchOptions:
     polish_extrapolate_every: int = 5
     polish_tolerance: float = 0.1
     polish_fine_iterations: int = 10
+    polish_halving: tuple[tuple[int, int], ...] = ((10, 2),)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.thrust_floor < 1.0:  # 1: a box of zero width (the barrier divides by it)
@@ -202,6 +219,9 @@ class SearchOptions:
         if self.polish_extrapolate_every < 0:
             raise ValueError(f"polish_extrapolate_every must be at least 0, "
                              f"got {self.polish_extrapolate_every}")
+        if any(it < 1 or keep < 1 for it, keep in self.polish_halving):
+            raise ValueError(f"polish_halving rounds need at least one iteration and one "
+                             f"survivor, got {self.polish_halving}")
         if self.polish_coarsen < 1 or not self.polish_tolerance > 0 or self.polish_fine_iterations < 1:
             raise ValueError(f"polish_coarsen and polish_fine_iterations must be at least 1 and "
                              f"polish_tolerance positive, got {self.polish_coarsen}, "

@@ -364,9 +364,9 @@ def _best_finalist(ctx: _Context, report: search.SearchReport,
     report. Why several: which finalist polishes best is a lottery that rounding decides
     (SearchOptions.stages)."""
     # Hook (coarse.py): the finalists' descent first on a coarser grid, at a quarter the cost.
-    report.finalists, compile_s = coarse.coarse_polished(ctx, report.finalists, _Context, _Run,
-                                                              on_event)
-    report.compile_time_s += compile_s
+    report.finalists, records, secs = coarse.coarse_polished(ctx, report.finalists, _Context, _Run, on_event)
+    report.coarse_ranked(records)
+    report.compile_time_s += secs
     runs = [_Run(ctx, f.z, f.w) for f in report.finalists]
     names = [f.name for f in report.finalists]
     if on_event is not None:

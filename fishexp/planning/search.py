@@ -15,7 +15,8 @@ polishes at the problem's ``K``, this module
    thrust input held above a floor in all but the last stage (``SearchOptions.thrust_floor``:
    no coasting by a peak that the polish cannot end), a guess and its twin in one place;
 3. hands the last stage's survivors, the finalists (on the problem's grid), to the caller's
-   polish at ``K``, which keeps the best polished plan.
+   polish at ``K`` (:mod:`fishexp.planning.coarse` first: a coarse descent with successive
+   halving), which keeps the best polished plan.
 
 What it did is a :class:`SearchReport`: the finalists, the winning guess's name and one entry per stage
 (harmonics, coarsening, iterations, objective at those harmonics, full objective, candidates,
@@ -84,6 +85,7 @@ class Run(Protocol):
     def objective(self) -> float: ...
 
     def iterate(self) -> None: ...
+    def state(self) -> dict[str, Any]: ...
 
 
 @dataclass
@@ -135,6 +137,14 @@ class SearchReport:
             if c["guess"] == name:
                 c.update(objective_polished=float(objective), polish_iterations=int(iterations),
                          polish_error=error)
+
+    def coarse_ranked(self, records: list[dict[str, Any]]) -> None:
+        """Record the coarse polish's ranking of the finalists (:func:`fishexp.planning.coarse.
+        coarse_polished`'s records: ``objective_coarse``, ``coarse_iterations``, ``rank_coarse``)."""
+        for r in records:
+            for c in self.candidates:
+                if c["guess"] == r["guess"]:
+                    c.update({k: v for k, v in r.items() if k != "guess"})
 
     def metrics(self) -> dict[str, Any]:
         return {"initial_guess": self.initial_guess, "stages": self.stages,

@@ -51,7 +51,17 @@ def test_the_coarse_polish_is_a_stage_of_its_own_within_the_budget() -> None:
     assert len(m["stages"]) == n + 1 and coarse["coarse_polish"] is True and coarse["kept"] is True
     assert (coarse["harmonics"], coarse["coarsen"], coarse["dt"]) == (8, 2, 2 * p.dt)
     assert 1 <= coarse["iterations"] <= 60 - sum(s["iterations"] for s in m["stages"][:-1]) - 10
-    assert events[2 * n]["coarsen"] == 2 and events[2 * n + 1]["finalists"] == m["search_finalists"]
+    assert events[2 * n]["coarsen"] == 2
+    # Four finalists enter, two survive the halving (after 10 coarse iterations) and are polished.
+    entered, survived = events[2 * n + 1]["finalists"], events[2 * n + 1]["survivors"]
+    assert len(entered) == opts.search.stages[-1][2] == 4 and survived == m["search_finalists"]
+    assert len(survived) == opts.search.polish_halving[-1][1] == 2 and set(survived) <= set(entered)
+    ranked = sorted((c for c in m["search_candidates"] if "rank_coarse" in c), key=lambda c: c["rank_coarse"])
+    assert [c["guess"] for c in ranked] == [*survived, *(g for g in entered if g not in survived)]
+    cut = [c for c in ranked if c["guess"] not in survived]
+    assert all(c["coarse_iterations"] <= opts.search.polish_halving[0][0] for c in cut)
+    # (the survivors led when the others were cut, and a descent only goes down)
+    assert min(c["objective_coarse"] for c in cut) >= max(c["objective_coarse"] for c in ranked[:2])
     # Every iteration counts: the stages', the coarse polish's and the fine polish's.
     assert m["search_iterations"] == sum(s["iterations"] for s in m["stages"])
     assert r.iterations + m["search_iterations"] <= 60
@@ -92,7 +102,8 @@ def test_the_coarse_polish_alone_makes_pattern_moves(every: int, monkeypatch: py
     if every:
         # Only on the coarse grid, and at most one per `every` iterations of each finalist.
         assert grids and set(grids) == {coarse["dt"]}
-        assert len(grids) <= len(m["search_finalists"]) * (opts.max_iterations // every)
+        entered = sum("rank_coarse" in c for c in m["search_candidates"])
+        assert len(grids) <= entered * (opts.max_iterations // every)
     else:
         assert grids == []
 
@@ -131,6 +142,9 @@ class _Straight:
         self.history.append({})
         self.done = "stopped"
 
+    def state(self) -> dict:
+        return dict(vars(self))
+
 
 def test_a_coarse_plan_worse_than_its_finalist_is_not_kept() -> None:
     from fishexp.planning.coarse import coarse_polished
@@ -141,9 +155,10 @@ def test_a_coarse_plan_worse_than_its_finalist_is_not_kept() -> None:
     ctx = _Context(p, opts)
     g = min(pdf_guesses(p, opts.search.guesses, True), key=lambda g: objective_parts(p, g.z, g.w).objective)
     before = search.Finalist(g.name, g.z, g.w, [])
-    (after,), _ = coarse_polished(ctx, [before], _Context, _Straight)
+    (after,), records, _ = coarse_polished(ctx, [before], _Context, _Straight)
     stage = after.stages[-1]
     assert stage["coarse_polish"] and stage["kept"] is False and stage["iterations"] == 1
+    assert [(r["guess"], r["coarse_iterations"], r["rank_coarse"]) for r in records] == [(g.name, 1, 0)]
     # The finalist goes on as it was, its own J recorded; the iteration spent still counts.
     np.testing.assert_array_equal(after.w, g.w)
     assert stage["objective_full"] == objective_parts(p, g.z, g.w).objective and after.iterations == 1

@@ -70,7 +70,11 @@ def test_moves_add_no_iterations_and_the_history_stays_monotone(monkeypatch: pyt
         return moved
 
     monkeypatch.setattr(extrapolation, "pattern_move", spy)
-    p, opts = short_physical(max_iterations=30, extrapolate_every=2, tolerance=1e-12)
+    # On the grid where the moves work, the coarse polish's (physical.yaml with rates held 2 s,
+    # N = 150, no search): 8 of 20 moves taken here. On the 50 s problem above they were rare
+    # (one of 15 on one machine, none on another).
+    p, opts = plan_setup("physical.yaml", "plan.dt=2.0", "plan.substeps=8")
+    opts = replace(opts, starts=1, max_iterations=40, extrapolate_every=2, tolerance=1e-12)
     r = solve(p, opts)
     J = [h["objective"] for h in r.history]
     assert taken and all(after < before for before, after in taken)
