@@ -410,9 +410,11 @@ def test_plan_reports_the_global_search_as_it_goes(experiments: Path, tmp_path: 
     first = json.loads((tmp_path / "a" / "metrics.json").read_text())["plan"]["stages"][0]
     assert len(stages) == 6 and f"1/3: {first['candidates']} candidates at K = 4" in lines[stages[0]]
     assert "best J" in lines[stages[1]] and "best J" in lines[stages[-1]]
-    coarse = next(i for i, line in enumerate(lines) if "coarse polish of 2 finalist(s) at K = 8, rates "
+    coarse = next(i for i, line in enumerate(lines) if "coarse polish of 4 finalist(s) at K = 8, rates "
                   "held 2 samples" in line)
+    finalists = json.loads((tmp_path / "a" / "metrics.json").read_text())["plan"]["search_finalists"]
     assert "coarse polish done in" in lines[coarse + 1] and "best J" in lines[coarse + 1]
+    assert lines[coarse + 1].endswith(f"; {', '.join(finalists)} went on")  # the halving's two
     polish = next(i for i, line in enumerate(lines) if "polishing 2 finalists at K = 8" in line)
     kept = next(i for i, line in enumerate(lines) if "finalists polished in" in line)
     first_iteration = next(i for i, line in enumerate(lines) if "plan iter" in line)
