@@ -71,8 +71,8 @@ def test_moves_add_no_iterations_and_the_history_stays_monotone(monkeypatch: pyt
 
     monkeypatch.setattr(extrapolation, "pattern_move", spy)
     # On the grid where the moves work, the coarse polish's (physical.yaml with rates held 2 s,
-    # N = 150, no search): 8 of 20 moves taken here. On the 50 s problem above they were rare
-    # (one of 15 on one machine, none on another).
+    # N = 150, no search): 8 of 20 moves taken. On the 50 s problem above they are rare (on
+    # one machine none in 30 iterations, one of 22 tried in 60).
     p, opts = plan_setup("physical.yaml", "plan.dt=2.0", "plan.substeps=8")
     opts = replace(opts, starts=1, max_iterations=40, extrapolate_every=2, tolerance=1e-12)
     r = solve(p, opts)
