@@ -265,10 +265,15 @@ class RiccatiOptions:
         iterations: 0.0009323, 0.0009345, 0.0010012; 20 iterations: 0.000933, 0.000936,
         0.000932).
     search_polish_coarsen
-        The search's ``SearchOptions.polish_coarsen`` under this metric: 1, off. With newton's
-        4 physical.yaml in 500 iterations gave J 0.0009411 in 7.1 s against 0.0009268 in 14.0 s
-        (``bench_draws.py --set plan.descent=riccati``): twice as fast, 1.5% worse, and the
-        paper's method is judged by its J against newton's.
+        The search's ``SearchOptions.polish_coarsen`` under this metric: 4, as newton's (its
+        two finalists, ``search_stages``, are not halved). Off (1) until commit b1f9415: then
+        coarsening 4 gave physical.yaml in 500 iterations J 0.0009411 in 7.1 s against
+        0.0009268 in 14.0 s, 1.5% worse. Measured again at b1f9415 (the coarse polish now makes
+        pattern moves; ``bench_draws.py --set plan.descent=riccati --set
+        plan.max_iterations=500``, side by side): at the shipped start (two 1e-9 rad turns)
+        0.0008957 and 0.0008964 against 0.0009268 and 0.0009363 in 7.6 s against 13.7 s; over
+        ``--five --reps 1`` geometric mean 0.0050289 against 0.0050658 (one start 6.3% better,
+        four 0.2-1.0% worse) in 7.95 s against 14.3 s.
     """
 
     metric: Literal["scaled", "paper"] = "scaled"
@@ -281,7 +286,7 @@ class RiccatiOptions:
     sigma_max: float = 1e6
     multi_start: tuple[tuple[int, int], ...] = ((40, 4), (40, 1))
     search_stages: Stages = ((4, 30, 4), (8, 30, 2), (12, 30, 2))
-    search_polish_coarsen: int = 1
+    search_polish_coarsen: int = 4
 
 
 @dataclass(frozen=True)

@@ -117,13 +117,30 @@ def test_a_budget_without_room_skips_it() -> None:
     assert np.isfinite(m["objective"])
 
 
-def test_the_riccati_search_keeps_its_fine_polish() -> None:
-    # (RiccatiOptions.search_polish_coarsen: the coarse polish made riccati 1.5% worse)
+def test_the_riccati_search_has_its_coarse_polish_and_ends_in_its_boxes() -> None:
+    # (RiccatiOptions.search_polish_coarsen: its coarse polish, as newton's, since b1f9415)
     p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=80",
                        "plan.descent=riccati")
     assert search.use_search(p, opts)
-    m = plan_metrics(p, solve(p, opts))
+    r = solve(p, opts)
+    m = plan_metrics(p, r)
+    coarse = m["stages"][-1]
+    assert coarse["coarse_polish"] is True and coarse["coarsen"] == 2
+    assert r.iterations + m["search_iterations"] <= 80
+    # Its two finalists are not halved: both are polished on the problem's grid.
+    assert len(m["search_finalists"]) == opts.riccati.search_stages[-1][2] == 2
+    # riccati's own projection does not saturate: the plan it keeps is put in its boxes.
+    assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
+    assert objective_parts(p, r.z, r.w).objective == pytest.approx(r.objective, rel=1e-12)
+
+
+def test_the_riccati_search_without_its_coarse_polish_keeps_the_old_route() -> None:
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=80",
+                       "plan.descent=riccati")
+    off = replace(opts, riccati=replace(opts.riccati, search_polish_coarsen=1))
+    m = plan_metrics(p, solve(p, off))
     assert m["stages"] and not any(s.get("coarse_polish") for s in m["stages"])
+    assert len(m["search_finalists"]) == 2
 
 
 class _Straight:
