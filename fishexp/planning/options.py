@@ -181,8 +181,8 @@ class SearchOptions:
         Successive halving in the coarse polish: ``(iterations, survivors)`` rounds; after each
         round's coarse iterations only the lowest ``survivors`` finalists (by the coarse
         objective) go on, and the last round's survivors descend to the end and are polished on
-        the problem's grid. The same number of survivors without the coarse polish (riccati,
-        or no room in the budget): the first by the last stage's ranking. Why: that ranking is a
+        the problem's grid. The same number of survivors without the coarse polish (coarsening
+        1, or no room in the budget): the first by the last stage's ranking. Why: that ranking is a
         poor guide to where a finalist's polish ends, the coarse descent's first iterations a
         good one. Four finalists each polished to the end, over 13 mixture.yaml draws: the best
         was third or fourth after the stages in 5 (the old two finalists missed it by 1.8-33%),
