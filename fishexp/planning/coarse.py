@@ -99,10 +99,10 @@ def coarse_polished(
         for i, st in zip(alive, parallel.map_ordered(advance, alive, parallel.workers(options.workers)),
                          strict=True):
             vars(runs[i]).update(st)
-        ok = [i for i in alive if runs[i].error is None and np.isfinite(runs[i].objective)] or alive
-        alive = sorted(ok, key=lambda i: (runs[i].objective, i))[:kept_n]
+        # A failed descent keeps its last good iterate, ranked after those that can go on.
+        alive = sorted(alive, key=lambda i: _rank_key(runs[i], i))[:kept_n]
     ranked = sorted(range(len(runs)), key=lambda i: (alive.index(i) if i in alive else len(runs),
-                                                     runs[i].objective, i))
+                                                     *_rank_key(runs[i], i)))
     records = [{"guess": finalists[i].name, "objective_coarse": float(runs[i].objective),
                 "coarse_iterations": len(runs[i].history) - 1, "rank_coarse": rank}
                for rank, i in enumerate(ranked)]
@@ -112,6 +112,11 @@ def coarse_polished(
                   "survivors": [f.name for f in done],
                   "objectives": [float(f.stages[-1]["objective_full"]) for f in done]})
     return done, records, cctx.compile_time_s
+
+
+def _rank_key(run: search.Run, index: int) -> tuple[bool, float, int]:
+    J = float(run.objective)
+    return (run.error is not None or not np.isfinite(J), J if np.isfinite(J) else np.inf, index)
 
 
 def _handed_on(problem: PlanProblem, ctx: search.Context, f: search.Finalist, run: search.Run,

@@ -179,3 +179,44 @@ def test_a_coarse_plan_worse_than_its_finalist_is_not_kept() -> None:
     # The finalist goes on as it was, its own J recorded; the iteration spent still counts.
     np.testing.assert_array_equal(after.w, g.w)
     assert stage["objective_full"] == objective_parts(p, g.z, g.w).objective and after.iterations == 1
+
+
+class _Scripted:
+    """A stand-in coarse descent whose objective is the plan's mean rate; it fails on its first
+    iteration when that is below zero (the failure keeps the last good iterate's J)."""
+
+    def __init__(self, ctx, z, w) -> None:
+        self.z, self.w = z, w
+        self.objective = float(np.mean(w))
+        self.history: list[dict] = [{}]
+        self.done: str | None = None
+        self.error: Exception | None = None
+
+    def iterate(self) -> None:
+        self.history.append({})
+        if self.objective < 0:
+            self.error, self.done = RuntimeError("diverged"), "failed"
+
+    def state(self) -> dict:
+        return dict(vars(self))
+
+
+def test_the_halving_keeps_the_lowest_that_can_go_on() -> None:
+    from fishexp.planning.coarse import coarse_polished
+    from fishexp.planning.pto import _Context
+
+    p, opts = physical("plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=60")
+    opts = replace(opts, workers=1)
+    ctx = _Context(p, opts)
+    # Constant rates (rad/s) -2e-4 (fails), 3e-4, 1e-4, 2e-4: the two lowest that do not fail go on,
+    # and the failed one ranks last, below the one cut.
+    finalists = []
+    for k, c in enumerate((-2e-4, 3e-4, 1e-4, 2e-4)):
+        w = np.full((p.n_intervals, 2), c)
+        finalists.append(search.Finalist(f"f{k}", ctx.hz.rollout(p.z0, w), w, []))
+    survived, records, _ = coarse_polished(ctx, finalists, _Context, _Scripted)
+    assert [f.name for f in survived] == ["f2", "f3"]
+    assert [(r["guess"], r["rank_coarse"]) for r in records] == [("f2", 0), ("f3", 1), ("f1", 2), ("f0", 3)]
+    # The cut one ran the first round's ten iterations, the failed one stopped at its first, the
+    # survivors went on to the budget (60 but the fine polish's 10).
+    assert {r["guess"]: r["coarse_iterations"] for r in records} == {"f0": 1, "f1": 10, "f2": 50, "f3": 50}
