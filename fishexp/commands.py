@@ -111,9 +111,8 @@ def _search_echo(echo: Echo) -> Callable[[dict[str, Any]], None]:
             echo(f"  coarse polish of {len(ev['finalists'])} finalist(s) at K = {ev['harmonics']}, "
                  f"rates held {ev['coarsen']} samples")
         elif kind == "coarse_polish_done":
-            went_on = f"{', '.join(ev['survivors'])} went on" if "survivors" in ev else ""
-            echo(f"  coarse polish done in {ev['time_s']:.3g} s: best J {min(ev['objectives']):.6g}"
-                 + (f"; {went_on}" if went_on else ""))
+            line = f"  coarse polish done in {ev['time_s']:.3g} s: best J {min(ev['objectives']):.6g}"
+            echo(f"{line}; {', '.join(ev['survivors'])} went on" if ev.get("survivors") else line)
         elif kind == "polish" and len(ev["finalists"]) > 1:
             echo(f"  polishing {len(ev['finalists'])} finalists at K = {ev['harmonics']}: "
                  + ", ".join(ev["finalists"]))

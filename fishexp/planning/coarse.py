@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import parallel
-from fishexp.planning import search
+from fishexp.planning import halving, search
 from fishexp.planning.options import PtoOptions
 from fishexp.planning.problem import PlanProblem, objective_parts
 
@@ -36,10 +36,10 @@ def polish_factor(problem: PlanProblem, requested: int, min_samples: int) -> int
     return m
 
 
-def survivors(options: search.SearchOptions) -> int:
-    """How many finalists go on to the fine polish: the last halving round's survivors (all of
-    them without rounds)."""
-    return options.polish_halving[-1][1] if options.polish_halving else 0
+def _survivors(options: search.SearchOptions, finalists: int) -> int:
+    """How many of ``finalists`` go on to the fine polish: the last halving round's survivors
+    (all of them without rounds)."""
+    return options.polish_halving[-1][1] if options.polish_halving else finalists
 
 
 def coarse_polished(
@@ -66,7 +66,7 @@ def coarse_polished(
     ``survivors`` and their ``objectives`` on the problem's grid, ``time_s``) after."""
     problem, options = ctx.problem, ctx.options
     sopts = search.search_options(options)
-    keep = survivors(sopts) or len(finalists)
+    keep = _survivors(sopts, len(finalists))
     m = polish_factor(problem, sopts.polish_coarsen, sopts.min_samples)
     budgets = [options.max_iterations - f.iterations - sopts.polish_fine_iterations for f in finalists]
     if m == 1 or min(budgets) < 1:  # (all or none: one who cannot descend cannot be ranked)
@@ -82,27 +82,22 @@ def coarse_polished(
     if on_event is not None:
         on_event({"event": "coarse_polish", **event})
     runs = [new_run(cctx, *search.regrid(cctx, f.z, f.w, 1.0 / m)) for f in finalists]
-    alive = list(range(len(finalists)))
     # Successive halving: which finalist ends lowest is seen early on the coarse grid (over 13
     # mixture.yaml draws the best of four finalists was first or second after 10 iterations in
     # 12), and the rest need not crawl to the end.
-    cap = 0
-    for iterations, kept_n in [*sopts.polish_halving, (None, len(finalists))]:
-        cap = options.max_iterations if iterations is None else cap + iterations
 
-        def advance(i: int, cap: int = cap) -> dict[str, Any]:
-            run = runs[i]
-            while run.done is None and len(run.history) <= min(budgets[i], cap):
-                run.iterate()
-            return run.state()
+    def advance(i: int, iterations: int | None) -> dict[str, Any]:
+        run = runs[i]
+        more = options.max_iterations if iterations is None else iterations
+        end = min(budgets[i], len(run.history) - 1 + more)
+        while run.done is None and len(run.history) <= end:
+            run.iterate()
+        return run.state()
 
-        for i, st in zip(alive, parallel.map_ordered(advance, alive, parallel.workers(options.workers)),
-                         strict=True):
-            vars(runs[i]).update(st)
-        # A failed descent keeps its last good iterate, ranked after those that can go on.
-        alive = sorted(alive, key=lambda i: _rank_key(runs[i], i))[:kept_n]
+    rounds = [*sopts.polish_halving, (None, len(finalists))]
+    alive = halving.halved(runs, rounds, advance, parallel.workers(options.workers))
     ranked = sorted(range(len(runs)), key=lambda i: (alive.index(i) if i in alive else len(runs),
-                                                     *_rank_key(runs[i], i)))
+                                                     *halving.rank_key(runs[i], i)))
     records = [{"guess": finalists[i].name, "objective_coarse": float(runs[i].objective),
                 "coarse_iterations": len(runs[i].history) - 1, "rank_coarse": rank}
                for rank, i in enumerate(ranked)]
@@ -112,11 +107,6 @@ def coarse_polished(
                   "survivors": [f.name for f in done],
                   "objectives": [float(f.stages[-1]["objective_full"]) for f in done]})
     return done, records, cctx.compile_time_s
-
-
-def _rank_key(run: search.Run, index: int) -> tuple[bool, float, int]:
-    J = float(run.objective)
-    return (run.error is not None or not np.isfinite(J), J if np.isfinite(J) else np.inf, index)
 
 
 def _handed_on(problem: PlanProblem, ctx: search.Context, f: search.Finalist, run: search.Run,

@@ -29,7 +29,6 @@ count against the budget. ``riccati`` uses the scaled metric of
 
 from __future__ import annotations
 
-import functools
 import time
 from collections.abc import Callable
 from typing import Any
@@ -37,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from fishexp import interrupts, parallel
-from fishexp.planning import coarse, extrapolation, firstorder, guesses, search, structured
+from fishexp.planning import coarse, extrapolation, firstorder, guesses, halving, search, structured
 from fishexp.planning.condensing import newton_system
 from fishexp.planning.dynamics import horizon, lqr_gains
 from fishexp.planning.lq import projection_weights, riccati_direction
@@ -332,14 +331,11 @@ def _solve_pto(problem: PlanProblem, options: PtoOptions, callback: Callback | N
         multi = len(found) > 1
     runs = [_Run(ctx, z, w) for z, w in (found if multi else found[:1])]
     if multi:
-        n_workers = parallel.workers(options.workers)
-        for iters, keep in options.riccati.multi_start if ctx.scaled else options.multi_start:
-            # Independent descents: on several cores when there are (parallel.py; same numbers).
-            states = parallel.map_ordered(functools.partial(_Run.advanced, iterations=iters), runs, n_workers)
-            for r, st in zip(runs, states, strict=True):
-                vars(r).update(st)
-            ok = [r for r in runs if r.error is None] or runs
-            runs = sorted(ok, key=lambda r: r.objective)[:keep]
+        # Independent descents, on several cores when there are (halving.py; same numbers).
+        rounds = options.riccati.multi_start if ctx.scaled else options.multi_start
+        alive = halving.halved(runs, rounds, lambda i, it: runs[i].advanced(it or options.max_iterations),
+                               parallel.workers(options.workers))
+        runs = [runs[i] for i in alive]
     return _polish(ctx, runs[0], callback, t0, build_time, None)
 
 
