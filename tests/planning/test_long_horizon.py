@@ -58,3 +58,27 @@ def test_physical_plan_of_600_samples(tmp_path) -> None:
     J = read_csv(out / "plan_iterations.csv")["objective"]
     assert all(b <= a + 1e-12 for a, b in itertools.pairwise(J))
     assert np.all(np.diff(plan["t"]) > 0) and plan["t"][-1] == pytest.approx(spec.plan.horizon)
+
+
+def test_a_riccati_plan_through_its_coarse_polish_is_a_true_plan_in_its_boxes(tmp_path) -> None:
+    # riccati's search hands its finalists through the coarse polish (regrid there and back) and
+    # its own unsaturated projection; the written plan is checked as the newton one above.
+    sets = ["plan.horizon=100", "plan.harmonics=8", "plan.max_iterations=80", "plan.descent=riccati"]
+    spec = fishexp.load_spec(EXPERIMENTS / "physical.yaml", sets)
+    out = tmp_path / "run"
+    args = ["plan", str(EXPERIMENTS / "physical.yaml"), "--out", str(out), "-q"]
+    res = CliRunner().invoke(app, [*args, *itertools.chain.from_iterable(("--set", s) for s in sets)])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())["plan"]
+    assert "descent: riccati" in (out / "config.yaml").read_text()
+    assert m["stages"][-1]["coarse_polish"] is True
+    plan = read_csv(out / "plan.csv")
+    L1, L2 = spec.domain.size
+    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
+    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
+    assert plan_reintegration_error(plan, spec) < 5e-4
+    c = spec.constraints
+    assert np.all(np.degrees(plan["alpha_a"]) >= c.alpha_a_deg[0] - 1e-9)
+    assert np.all(np.degrees(plan["alpha_a"]) <= c.alpha_a_deg[1] + 1e-9)
+    assert np.all(np.abs(np.degrees(plan["alpha0"])) <= c.alpha0_deg[1] + 1e-9)
+    assert np.all(np.abs(plan["w1"]) <= c.rate + 1e-9) and np.all(np.abs(plan["w2"]) <= c.rate + 1e-9)
