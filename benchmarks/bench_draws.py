@@ -40,7 +40,7 @@ from common import machine, pin_threads
 pin_threads()  # before numpy / casadi are imported
 
 #: ``--five``: start states (X, Y in a 3 m x 3 m tank, scaled by the domain's size / 3 m; heading
-#: rad): in mixture.yaml's tank exactly the states the README's draw statistics used.
+#: rad): in mixture.yaml's tank exactly the states of benchmarks/long-horizon.md's draw statistics.
 FIVE = ((0.4, 0.3, 0.6), (1.5, 1.5, 0.0), (2.6, 0.4, 2.5), (0.4, 2.6, -1.0), (2.6, 2.6, 3.9))
 
 

@@ -69,7 +69,7 @@ def test_draws_give_the_spread_of_j_and_compare_configs_side_by_side(tmp_path):
         import bench_draws
     finally:
         sys.path.remove(str(BENCH))
-    # --five in mixture.yaml's 3 m tank: exactly the start states of the README's statistics.
+    # --five in mixture.yaml's 3 m tank: the start states of benchmarks/long-horizon.md's draw statistics.
     five = bench_draws.draws(BENCH.parent / "experiments" / "mixture.yaml", 2, True, [])
     assert len(five) == 10 and five[0][1] == ["plan.initial_state.X=0.4", "plan.initial_state.Y=0.3",
                                               "plan.initial_state.psi=0.6"]

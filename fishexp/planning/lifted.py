@@ -277,7 +277,7 @@ def _default_start(
     Why the polished plan and not the search's winner: IPOPT from it found better plans
     (``fishexp plan --set plan.method=direct``, PTO's time included: mixture.yaml J 0.000931 in
     180 s against 0.000962 in 289 s from the winner; physical.yaml 0.000653 in 85 s against
-    0.000713 in 56 s; README "Long-horizon planning")."""
+    0.000713 in 56 s; benchmarks/long-horizon.md)."""
     from fishexp.planning import pto, search
 
     pto_options = _pto_options(options)
