@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from fishexp import build
@@ -287,6 +288,22 @@ def ergodic_metric(X: np.ndarray, Y: np.ndarray, phi: np.ndarray, L1: float, L2:
             c = np.sum(w * np.cos(k1 * np.pi * X / L1) * np.cos(k2 * np.pi * Y / L2)) / h
             E += (1 + k1**2 + k2**2) ** -1.5 * (c - phi[k1, k2]) ** 2
     return E
+
+
+def check_written_plan(plan: Columns, spec: ExperimentSpec, ergodic_metric_written: float) -> None:
+    """The independent checks of a plan as ``plan.csv`` holds it (alpha inputs): its E
+    recomputed from the spec's PDF by quadrature (1%), every row re-integrated by an ODE solver
+    (< 0.5 mm), inputs and rates inside their boxes, positions inside the domain."""
+    L1, L2 = spec.domain.size
+    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
+    assert ergodic_metric_written == pytest.approx(E, rel=0.01)
+    assert plan_reintegration_error(plan, spec) < 5e-4
+    c = spec.constraints
+    assert np.all(np.abs(np.degrees(plan["alpha0"])) <= c.alpha0_deg[1] + 1e-9)
+    assert np.all(np.degrees(plan["alpha_a"]) >= c.alpha_a_deg[0] - 1e-9)
+    assert np.all(np.degrees(plan["alpha_a"]) <= c.alpha_a_deg[1] + 1e-9)
+    assert np.all(np.abs(plan["w1"]) <= c.rate + 1e-9) and np.all(np.abs(plan["w2"]) <= c.rate + 1e-9)
+    assert plan["X"].min() >= 0 and plan["X"].max() <= L1 and plan["Y"].min() >= 0 and plan["Y"].max() <= L2
 
 
 # ----------------------------------------------------------------------------- the CLI

@@ -18,7 +18,7 @@ from fishexp import build
 from fishexp.cli import app
 from fishexp.csvio import read_csv
 from fishexp.planning import search
-from tests.helpers import EXPERIMENTS, ergodic_metric, gaussian_phi, plan_reintegration_error
+from tests.helpers import EXPERIMENTS, check_written_plan
 
 
 @pytest.mark.slow
@@ -39,16 +39,7 @@ def test_physical_plan_of_600_samples(tmp_path) -> None:
     assert m["iterations"] + m["search_iterations"] <= spec.plan.max_iterations
     # Independent checks of the written plan.
     plan = read_csv(out / "plan.csv")
-    L1, L2 = spec.domain.size
-    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
-    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
-    assert plan_reintegration_error(plan, spec) < 5e-4
-    c = spec.constraints
-    assert np.all(np.abs(np.degrees(plan["alpha0"])) <= c.alpha0_deg[1] + 1e-9)
-    assert np.all(np.degrees(plan["alpha_a"]) >= c.alpha_a_deg[0] - 1e-9)
-    assert np.all(np.degrees(plan["alpha_a"]) <= c.alpha_a_deg[1] + 1e-9)
-    assert np.all(np.abs(plan["w1"]) <= c.rate + 1e-9) and np.all(np.abs(plan["w2"]) <= c.rate + 1e-9)
-    assert plan["X"].min() >= 0 and plan["X"].max() <= L1 and plan["Y"].min() >= 0 and plan["Y"].max() <= L2
+    check_written_plan(plan, spec, m["ergodic_metric"])
     assert m["max_input_violation"] == 0 and m["max_rate_violation"] == 0 and m["max_domain_violation"] == 0
     # The good basin (issue 11): a long path, not the slow circle around the peak (6.8 m).
     path = float(np.sum(np.hypot(np.diff(plan["X"]), np.diff(plan["Y"]))))
@@ -72,13 +63,4 @@ def test_a_riccati_plan_through_its_coarse_polish_is_a_true_plan_in_its_boxes(tm
     m = json.loads((out / "metrics.json").read_text())["plan"]
     assert "descent: riccati" in (out / "config.yaml").read_text()
     assert m["stages"][-1]["coarse_polish"] is True
-    plan = read_csv(out / "plan.csv")
-    L1, L2 = spec.domain.size
-    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
-    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
-    assert plan_reintegration_error(plan, spec) < 5e-4
-    c = spec.constraints
-    assert np.all(np.degrees(plan["alpha_a"]) >= c.alpha_a_deg[0] - 1e-9)
-    assert np.all(np.degrees(plan["alpha_a"]) <= c.alpha_a_deg[1] + 1e-9)
-    assert np.all(np.abs(np.degrees(plan["alpha0"])) <= c.alpha0_deg[1] + 1e-9)
-    assert np.all(np.abs(plan["w1"]) <= c.rate + 1e-9) and np.all(np.abs(plan["w2"]) <= c.rate + 1e-9)
+    check_written_plan(read_csv(out / "plan.csv"), spec, m["ergodic_metric"])

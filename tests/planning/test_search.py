@@ -337,7 +337,7 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     import json
 
     from fishexp.csvio import read_csv
-    from tests.helpers import cli_run, ergodic_metric, gaussian_phi, plan_reintegration_error
+    from tests.helpers import check_written_plan, cli_run
 
     spec = fishexp.load_spec(EXPERIMENTS / "mixture.yaml")
     out = cli_run("plan", EXPERIMENTS / "mixture.yaml", tmp_path / "run")
@@ -365,10 +365,5 @@ def test_the_search_finds_a_peak_tour_on_a_three_peak_mixture(tmp_path) -> None:
     assert m["objective"] < 0.0015
     # The written plan, checked independently: E from the mixture by quadrature, every row
     # re-integrated, boxes and domain.
-    plan = read_csv(out / "plan.csv")
-    L1, L2 = spec.domain.size
-    E = ergodic_metric(plan["X"], plan["Y"], gaussian_phi(spec, spec.plan.harmonics), L1, L2)
-    assert m["ergodic_metric"] == pytest.approx(E, rel=0.01)
-    assert plan_reintegration_error(plan, spec) < 5e-4
+    check_written_plan(read_csv(out / "plan.csv"), spec, m["ergodic_metric"])
     assert m["max_input_violation"] == 0.0 and m["max_rate_violation"] == 0.0
-    assert plan["X"].min() >= 0 and plan["X"].max() <= L1 and plan["Y"].min() >= 0 and plan["Y"].max() <= L2
